@@ -1,0 +1,1 @@
+"""Pure numpy/scipy/shapely tracking core (no ROS imports)."""

@@ -1,0 +1,184 @@
+# Fusion-Poly tracker configuration for nuScenes.
+# The per-class numbers are those of the official high-frequency config (nusc_config_high.yaml) and the
+# official code's hard-coded constants; the paper's symbols are in the comments.
+
+official_compat: false     # true: fixed dt 0.25/0.5 s, covariance grows at sync ticks only, raw s3D at birth
+
+switches:                  # the paper's ablation, Exp0..Exp7
+  use_async: true          # track camera-only (async) ticks: the 4 Hz camera stream
+  facm: true               # three-stage frequency-aware cascade; off = one stage over all 3D detections
+  fate: true               # score-based lifecycle (sigma, alpha, beta, theta_del); off = count-based (Poly-MOT)
+  gaam: true               # geometry-aware alignment of mixed 3D+2D detections
+
+timing:
+  q_reference_dt: 0.5      # Q is defined per 0.5 s keyframe step; with real dt it is scaled by dt / 0.5
+  max_dt: 2.0              # s; a longer gap is predicted with max_dt (counted)
+  compat_dt_async: 0.25    # official fixed dt with async ticks tracked (high mode)
+  compat_dt_sync: 0.5      # official fixed dt at 2 Hz (low mode)
+
+gaam:
+  state: xyz               # xyz (official default) | full: x, y, z, w, l, h, yaw (the paper's claim)
+  integer_projection: false  # official: projected boxes truncated to pixels, which leaves GAAM nearly inert
+  max_nfev: 60             # residual evaluations of the batched solve
+  max_shift: 2.0           # m; a refinement moving the centre further is rejected and counted
+  max_rel_size_change: 0.3 # full state: a size changing by more than this fraction is rejected
+  solver: lm               # lm: our batched Levenberg-Marquardt | trf: scipy least_squares (slow)
+  prior_sigma_position: 0.5  # m; Gaussian prior keeping the box near its LiDAR estimate
+  prior_sigma_size: 0.1    # relative to the LiDAR size
+  prior_sigma_yaw: 0.2     # rad
+
+association:
+  center_gate: 3.0         # m, centre-distance (voxel) gate of stages 1 and 2
+  nms_gate: 5.0            # m, centre-distance gate of the scale-NMS
+  camera_time_shift: true  # stage 3 / async: move predicted tracks to each camera's own stamp (off in compat)
+
+fate:
+  gamma: 1.0e+12           # gamma in R = gamma^n C for camera-only motion updates (n = 1 async, n = 0 sync stage 3)
+  camera_center_std_px: 10.0  # C of the 2D-centre observation, in pixels (std)
+  punish_num: 1            # report predicted boxes for at most this many missed sync ticks
+
+baseline:                  # used when switches.fate is false: count-based lifecycle as in Poly-MOT
+  max_age: 6               # missed sync ticks before deletion
+  min_hit: 1
+
+classes:
+  bicycle:
+    motion_model: BICYCLE
+    sf_thre_3d: 0.85       # pure-3D score filter (score > thr)
+    nms_metric: agiou_bev  # scale-NMS similarity: agiou_bev | iou_bev
+    nms_thre: 0.08
+    nms_scale: 0.5         # box scale before NMS
+    fusion_thre: 0.75      # 3D-2D fusion: cost limit on 1 - IoU2D
+    metric: agiou_3d       # stage 1-2 similarity: agiou_3d | agiou_bev
+    theta_fm: 1.55         # stage 1 (mix) cost limit on 1 - A-gIoU
+    theta_sm: 0.8          # stage 2 (pure 3D)
+    theta_tm: 0.5          # stage 3 (pure 2D) cost limit on 1 - IoU2D
+    theta_async: 0.7       # async ticks (official high_thre)
+    sigma_sync: 0.1        # score decay at sync ticks
+    sigma_async: 0.7       # score decay at async ticks
+    alpha: 0.6             # s_fused = alpha s3D + (1 - alpha) s2D
+    beta: 0.75             # async observation s = beta s2D
+    theta_del: 0.05        # delete when the online average score falls below
+    max_age: 100           # missed sync ticks
+    min_hit: 1
+    score_decay: 0.24      # baseline (fate off): score -= score_decay per missed tick
+  bus:
+    motion_model: CTRV
+    sf_thre_3d: 0.25
+    nms_metric: agiou_bev
+    nms_thre: 0.08
+    nms_scale: 0.5
+    fusion_thre: 0.6
+    metric: agiou_bev
+    theta_fm: 1.2
+    theta_sm: 0.8
+    theta_tm: 0.9
+    theta_async: 0.6
+    sigma_sync: 0.7
+    sigma_async: 1.0
+    alpha: 0.8
+    beta: 0.75
+    theta_del: 0.05
+    max_age: 100
+    min_hit: 1
+    score_decay: 0.24
+  car:
+    motion_model: CTRV
+    sf_thre_3d: 0.2
+    nms_metric: iou_bev
+    nms_thre: 0.08
+    nms_scale: 0.8
+    fusion_thre: 0.6
+    metric: agiou_3d
+    theta_fm: 1.1
+    theta_sm: 1.5
+    theta_tm: 0.1
+    theta_async: 0.1
+    sigma_sync: 0.45
+    sigma_async: 0.8
+    alpha: 0.7
+    beta: 0.45
+    theta_del: 0.07
+    max_age: 100
+    min_hit: 1
+    score_decay: 0.26
+  motorcycle:
+    motion_model: BICYCLE
+    sf_thre_3d: 0.3
+    nms_metric: iou_bev
+    nms_thre: 0.08
+    nms_scale: 1.3
+    fusion_thre: 0.65
+    metric: agiou_3d
+    theta_fm: 1.5
+    theta_sm: 1.3
+    theta_tm: 0.3
+    theta_async: 0.2
+    sigma_sync: 0.7
+    sigma_async: 1.0
+    alpha: 0.55
+    beta: 0.55
+    theta_del: 0.03
+    max_age: 100
+    min_hit: 1
+    score_decay: 0.28
+  pedestrian:
+    motion_model: CTRV
+    sf_thre_3d: 0.2
+    nms_metric: agiou_bev
+    nms_thre: 0.08
+    nms_scale: 1.1
+    fusion_thre: 0.1
+    metric: agiou_3d
+    theta_fm: 0.9
+    theta_sm: 1.8
+    theta_tm: 0.3
+    theta_async: 0.8
+    sigma_sync: 0.75
+    sigma_async: 0.7
+    alpha: 0.75
+    beta: 0.65
+    theta_del: 0.15
+    max_age: 100
+    min_hit: 1
+    score_decay: 0.18
+  trailer:
+    motion_model: CV
+    sf_thre_3d: 0.0
+    nms_metric: iou_bev
+    nms_thre: 0.08
+    nms_scale: 0.7
+    fusion_thre: 0.2
+    metric: agiou_3d
+    theta_fm: 0.8
+    theta_sm: 0.8
+    theta_tm: 0.1
+    theta_async: 0.2
+    sigma_sync: 0.65
+    sigma_async: 1.0
+    alpha: 0.65
+    beta: 0.05
+    theta_del: 0.01
+    max_age: 100
+    min_hit: 1
+    score_decay: 0.22
+  truck:
+    motion_model: CTRV
+    sf_thre_3d: 0.3
+    nms_metric: agiou_bev
+    nms_thre: 0.08
+    nms_scale: 0.5
+    fusion_thre: 0.7
+    metric: agiou_3d
+    theta_fm: 1.25
+    theta_sm: 1.2
+    theta_tm: 0.2
+    theta_async: 0.1
+    sigma_sync: 0.2
+    sigma_async: 0.8
+    alpha: 0.65
+    beta: 0.65
+    theta_del: 0.05
+    max_age: 100
+    min_hit: 1
+    score_decay: 0.28

@@ -1,0 +1,48 @@
+"""Linear assignment with lapjv-style cost limits, class gating and a centre-distance gate."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+
+def assign(cost: np.ndarray, row_limit, col_limit=None) -> tuple[np.ndarray, np.ndarray]:
+    """Maximum-weight matching with weights (limit - cost): lapjv's `cost_limit` semantics.
+
+    The (R+M)-square matrix holds `cost` top-left, real-to-dummy entries at limit/2 and dummy-to-dummy
+    zeros, so a pair is worth matching only while its cost is below the limit (per row and column limits
+    allow one solve over several class slices). Returns matched (rows, cols).
+    """
+    cost = np.asarray(cost, dtype=np.float64)
+    r, m = cost.shape
+    if col_limit is None:
+        if np.ndim(row_limit) != 0:
+            raise ValueError("assign: col_limit is required when row_limit is per row")
+        col_limit = row_limit
+    row_limit = np.broadcast_to(np.asarray(row_limit, dtype=np.float64), (r,))
+    col_limit = np.broadcast_to(np.asarray(col_limit, dtype=np.float64), (m,))
+    limit_pair = np.minimum(row_limit[:, None], col_limit[None, :])
+    eligible = np.isfinite(cost) & (cost <= limit_pair)
+    rows = np.flatnonzero(eligible.any(axis=1))
+    cols = np.flatnonzero(eligible.any(axis=0))
+    if len(rows) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    sub = np.where(eligible[np.ix_(rows, cols)], cost[np.ix_(rows, cols)], np.inf)
+    nr, nc = len(rows), len(cols)
+    big = np.zeros((nr + nc, nr + nc))
+    big[:nr, :nc] = sub
+    big[:nr, nc:] = np.where(np.eye(nr, dtype=bool), row_limit[rows, None] / 2, np.inf)
+    big[nr:, :nc] = np.where(np.eye(nc, dtype=bool), col_limit[None, cols] / 2, np.inf)
+    ri, ci = linear_sum_assignment(big)
+    real = (ri < nr) & (ci < nc)
+    return rows[ri[real]], cols[ci[real]]
+
+
+def gated_cost(similarity: np.ndarray, row_label: np.ndarray, col_label: np.ndarray,
+               distance: np.ndarray | None = None, max_distance: float | None = None) -> np.ndarray:
+    """cost = 1 - similarity, +inf across classes and (optionally) beyond the centre-distance gate."""
+    cost = 1.0 - np.asarray(similarity, dtype=np.float64)
+    mask = np.asarray(row_label)[:, None] != np.asarray(col_label)[None, :]
+    if distance is not None and max_distance is not None:
+        mask |= ~(distance < max_distance)
+    cost[mask] = np.inf
+    return cost

@@ -1,0 +1,75 @@
+"""FACM: the frequency-aware cascade matching of detections to predicted tracks."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assignment import assign, gated_cost
+from .geometry import agiou_3d, agiou_bev, center_distance, iou_2d
+from .projection import project_boxes
+from .types import CameraView, Detections2D, Detections3D
+
+
+@dataclass
+class CameraMatches:
+    """2D matches of tracks, at most one detection per (track, camera)."""
+
+    track: np.ndarray    # (K,) track row
+    camera: np.ndarray   # (K,) camera index
+    det: np.ndarray      # (K,) 2D detection index in that camera's list
+    score: np.ndarray    # (K,) 2D score
+
+    @classmethod
+    def empty(cls) -> "CameraMatches":
+        z = np.zeros(0, np.int64)
+        return cls(z, z, z, np.zeros(0))
+
+    def best_score(self, n_tracks: int) -> np.ndarray:
+        """(n_tracks,) max 2D score over cameras (0 where unmatched)."""
+        out = np.zeros(n_tracks)
+        np.maximum.at(out, self.track, self.score)
+        return out
+
+
+def similarity_3d(dets: np.ndarray, det_label: np.ndarray, tracks: np.ndarray,
+                  metric: tuple[str, ...]) -> np.ndarray:
+    """(N, M) A-gIoU with each detection row's class metric (3D, or BEV e.g. for buses)."""
+    sim = np.full((len(dets), len(tracks)), -np.inf)
+    uses = np.array([metric[c] for c in range(len(metric))])[det_label] if len(det_label) else np.zeros(0, str)
+    for name, fn in (("agiou_3d", agiou_3d), ("agiou_bev", agiou_bev)):
+        rows = np.flatnonzero(uses == name)
+        if len(rows) and len(tracks):
+            sim[rows] = fn(dets[rows], tracks)
+    return sim
+
+
+def match_3d(dets: Detections3D, track_boxes: np.ndarray, track_label: np.ndarray, limit: np.ndarray,
+             metric: tuple[str, ...], gate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stage 1/2: per-class cost limits on 1 - A-gIoU, class and centre-distance gates."""
+    if len(dets) == 0 or len(track_boxes) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    sim = similarity_3d(dets.boxes, dets.label, track_boxes, metric)
+    cost = gated_cost(sim, dets.label, track_label, center_distance(dets.boxes, track_boxes), gate)
+    return assign(cost, limit[dets.label], limit[track_label])
+
+
+def match_2d(track_boxes: np.ndarray, track_label: np.ndarray, track_velocity: np.ndarray,
+             cameras: tuple[CameraView, ...], dets2d: tuple[Detections2D, ...], stamp: float,
+             limit: np.ndarray, time_shift: bool, integer: bool) -> CameraMatches:
+    """Stage 3 and async ticks: project tracks into each camera (at its own stamp) and match by 2D IoU."""
+    out = []
+    for c, (cam, d2) in enumerate(zip(cameras, dets2d)):
+        if len(d2) == 0 or len(track_boxes) == 0:
+            continue
+        boxes = track_boxes
+        if time_shift and cam.stamp != stamp:
+            boxes = track_boxes.copy()
+            boxes[:, :2] += track_velocity * (cam.stamp - stamp)
+        box2d, valid = project_boxes(boxes, cam.K, cam.world_to_cam, cam.width, cam.height, integer)
+        cost = gated_cost(iou_2d(box2d, d2.boxes, valid), track_label, d2.label)
+        rows, cols = assign(cost, limit[track_label], limit[d2.label])
+        out.append((rows, np.full_like(rows, c), cols, d2.score[cols]))
+    if not out:
+        return CameraMatches.empty()
+    return CameraMatches(*(np.concatenate(parts) for parts in zip(*out)))

@@ -1,0 +1,66 @@
+"""FATE: existence scores and lifecycle (score-based), and the count-based baseline of Poly-MOT.
+
+Scores follow the paper: prediction s = sigma_tau s; sync observation s_fused = alpha s3D + (1 - alpha) s2D;
+async observation beta s2D; update by Noisy-OR 1 - (1 - s_pred)(1 - s_obs); deletion when the online
+average of the posterior scores falls below theta_del, or after max_age missed sync ticks.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import TrackerConfig
+
+
+def fused_score(s3d: np.ndarray, s2d: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """alpha s3D + (1 - alpha) s2D (s2D = 0 for pure 3D, s3D = 0 for pure 2D)."""
+    return alpha * s3d + (1.0 - alpha) * s2d
+
+
+def noisy_or(s_pred: np.ndarray, s_obs: np.ndarray) -> np.ndarray:
+    return 1.0 - (1.0 - s_pred) * (1.0 - s_obs)
+
+
+class Lifecycle:
+    """Score prediction/update and deletion for arrays of tracks, per the config's `fate` switch."""
+
+    def __init__(self, cfg: TrackerConfig):
+        self.cfg = cfg
+        self.on = cfg.switches["fate"]
+        p = cfg.classes
+        self.sigma = {True: p.sigma_sync, False: p.sigma_async}
+        self.alpha, self.beta, self.theta_del = p.alpha, p.beta, p.theta_del
+        self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline["max_age"])
+        self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline["min_hit"])
+        self.score_decay = p.score_decay
+
+    def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray) -> np.ndarray:
+        return fused_score(s3d, s2d, self.alpha[label]) if self.on else s3d.copy()
+
+    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool) -> np.ndarray:
+        if self.on:
+            return self.sigma[sync][label] * score
+        if not sync:
+            return score.copy()
+        return np.maximum(score - self.score_decay[label], 0.0)
+
+    def observe_3d(self, s_pred, s3d, s2d, label) -> np.ndarray:
+        """Posterior score for a sync match with a 3D box (s2d = 0 for pure 3D)."""
+        if not self.on:
+            return s3d.copy()
+        return noisy_or(s_pred, fused_score(s3d, s2d, self.alpha[label]))
+
+    def observe_2d(self, s_pred, s2d, label, sync: bool) -> np.ndarray:
+        """Posterior score for a camera-only match: (1 - alpha) s2D at sync ticks, beta s2D at async ticks."""
+        if not self.on:
+            return s_pred.copy()
+        weight = (1.0 - self.alpha[label]) if sync else self.beta[label]
+        return noisy_or(s_pred, weight * s2d)
+
+    def dead(self, score_sum: np.ndarray, n_records: np.ndarray, miss: np.ndarray, hits: np.ndarray,
+             label: np.ndarray) -> np.ndarray:
+        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average."""
+        dead = miss >= self.max_age[label]
+        dead |= (hits < self.min_hit[label]) & (miss > 0)
+        if self.on:
+            dead |= score_sum / np.maximum(n_records, 1) < self.theta_del[label]
+        return dead

@@ -1,0 +1,151 @@
+"""Keyframe pre-processing: input validation, 3D-2D fusion into mixed / pure-3D / pure-2D, score filter, scale-NMS."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assignment import assign, gated_cost
+from .config import ClassParams
+from .geometry import agiou_bev, center_distance, iou_2d, iou_bev_pairs
+from .projection import project_boxes
+from .types import CLASSES, CameraView, Detections2D, Detections3D
+
+
+@dataclass
+class FusedDetections:
+    """The three detection groups of a sync tick."""
+
+    mix: Detections3D
+    mix_s2d: np.ndarray          # (K,) max 2D score over the camera partners
+    mix_camera: np.ndarray       # (K,) index into the tick's cameras of the largest-area partner
+    mix_box2d: np.ndarray        # (K, 4) that partner's 2D box
+    pure3d: Detections3D
+    pure2d: tuple[Detections2D, ...]   # per camera, unmatched 2D detections
+
+
+def validate_3d(dets: Detections3D, drops: Counter) -> Detections3D:
+    """Drop rows with non-finite values, non-positive sizes, scores outside [0, 1] or unknown classes."""
+    finite = np.isfinite(dets.boxes).all(1) & np.isfinite(dets.velocity).all(1) & np.isfinite(dets.score)
+    size_ok = (dets.boxes[:, 3:6] > 0).all(1)
+    score_ok = (dets.score >= 0) & (dets.score <= 1)
+    class_ok = (dets.label >= 0) & (dets.label < len(CLASSES))
+    _count(drops, "3d_nonfinite", ~finite)
+    _count(drops, "3d_bad_size", finite & ~size_ok)
+    _count(drops, "3d_bad_score", finite & size_ok & ~score_ok)
+    _count(drops, "3d_unknown_class", finite & size_ok & score_ok & ~class_ok)
+    keep = finite & size_ok & score_ok & class_ok
+    return dets if keep.all() else dets.subset(keep)
+
+
+def validate_2d(dets: Detections2D, drops: Counter) -> Detections2D:
+    """Drop 2D rows with non-finite values, empty boxes, scores outside [0, 1] or unknown classes."""
+    finite = np.isfinite(dets.boxes).all(1) & np.isfinite(dets.score)
+    shape_ok = (dets.boxes[:, 2] > dets.boxes[:, 0]) & (dets.boxes[:, 3] > dets.boxes[:, 1])
+    score_ok = (dets.score >= 0) & (dets.score <= 1)
+    class_ok = (dets.label >= 0) & (dets.label < len(CLASSES))
+    _count(drops, "2d_nonfinite", ~finite)
+    _count(drops, "2d_empty_box", finite & ~shape_ok)
+    _count(drops, "2d_bad_score", finite & shape_ok & ~score_ok)
+    _count(drops, "2d_unknown_class", finite & shape_ok & score_ok & ~class_ok)
+    keep = finite & shape_ok & score_ok & class_ok
+    return dets if keep.all() else dets.subset(keep)
+
+
+def _count(drops: Counter, reason: str, mask: np.ndarray) -> None:
+    n = int(np.count_nonzero(mask))
+    if n:
+        drops[reason] += n
+
+
+def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParams,
+         integer_projection: bool) -> FusedDetections:
+    """Per camera, match projected 3D boxes to 2D boxes by IoU (per-class cost limits); group the results."""
+    pairs = []                                          # (det, camera, det2d) per match
+    pure2d = []
+    for c, cam in enumerate(cameras):
+        d2 = cam.dets
+        if len(d2) == 0 or len(dets) == 0:
+            pure2d.append(d2)
+            continue
+        box2d, valid = project_boxes(dets.boxes, cam.K, cam.world_to_cam, cam.width, cam.height, integer_projection)
+        cost = gated_cost(iou_2d(box2d, d2.boxes, valid), dets.label, d2.label)
+        rows, cols = assign(cost, params.fusion_thre[dets.label], params.fusion_thre[d2.label])
+        order = np.lexsort((rows, dets.label[rows]))    # class order, then 3D index, as the reference
+        rows, cols = rows[order], cols[order]
+        pairs.append(np.stack([rows, np.full_like(rows, c), cols], axis=1))
+        matched = np.zeros(len(d2), dtype=bool)
+        matched[cols] = True
+        pure2d.append(d2.subset(~matched))
+    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 3), np.int64)
+    return _group(dets, cameras, pairs, tuple(pure2d))
+
+
+def _group(dets: Detections3D, cameras: tuple[CameraView, ...], pairs: np.ndarray,
+           pure2d: tuple[Detections2D, ...]) -> FusedDetections:
+    """Mix rows keep every partner: max 2D score, and the largest-area partner for GAAM."""
+    n = len(dets)
+    det_idx, cam_idx, d2_idx = pairs.T if len(pairs) else (np.zeros(0, np.int64),) * 3
+    box2d = np.zeros((len(pairs), 4))
+    score2d = np.zeros(len(pairs))
+    for c in np.unique(cam_idx):
+        sel = cam_idx == c
+        box2d[sel] = cameras[c].dets.boxes[d2_idx[sel]]
+        score2d[sel] = cameras[c].dets.score[d2_idx[sel]]
+    area = (box2d[:, 2] - box2d[:, 0]) * (box2d[:, 3] - box2d[:, 1])
+    uniq, first = np.unique(det_idx, return_index=True)
+    mix_ids = uniq[np.argsort(first, kind="stable")]   # first-insertion order
+    s2d = np.zeros(n)
+    np.maximum.at(s2d, det_idx, score2d)
+    best = np.lexsort((np.arange(len(pairs)), -area, det_idx))   # per det: largest area, first on ties
+    best = best[np.r_[True, det_idx[best][1:] != det_idx[best][:-1]]] if len(best) else best
+    best_of = np.zeros(n, np.int64)
+    best_of[det_idx[best]] = best
+    is_mix = np.zeros(n, dtype=bool)
+    is_mix[mix_ids] = True
+    pick = best_of[mix_ids]
+    return FusedDetections(
+        mix=dets.subset(mix_ids), mix_s2d=s2d[mix_ids], mix_camera=cam_idx[pick] if len(pick) else pick,
+        mix_box2d=box2d[pick], pure3d=dets.subset(~is_mix), pure2d=pure2d)
+
+
+def score_filter(dets: Detections3D, params: ClassParams) -> Detections3D:
+    """Keep rows with score strictly above the class threshold."""
+    return dets.subset(dets.score > params.sf_thre_3d[dets.label])
+
+
+def scale_nms(dets: Detections3D, params: ClassParams, gate: float) -> Detections3D:
+    """Per-class greedy NMS on boxes scaled by the class factor; rows ordered by class, then score."""
+    keep = []
+    for cls in np.unique(dets.label):
+        idx = np.flatnonzero(dets.label == cls)
+        idx = idx[np.argsort(-dets.score[idx], kind="stable")]
+        boxes = dets.boxes[idx].copy()
+        boxes[:, 3:6] *= params.nms_scale[cls]
+        suppress = _suppression(boxes, params.nms_metric[cls], params.nms_thre[cls], gate)
+        keep.append(idx[_greedy(suppress)])
+    return dets.subset(np.concatenate(keep)) if keep else dets
+
+
+def _suppression(boxes: np.ndarray, metric: str, thre: float, gate: float) -> np.ndarray:
+    """(n, n) bool: row i suppresses column j (j ranked after i, within the gate, similarity > thre)."""
+    n = len(boxes)
+    near = np.triu(center_distance(boxes, boxes) < gate, k=1)
+    sim = np.zeros((n, n))
+    if metric == "agiou_bev":
+        sim = agiou_bev(boxes, boxes)
+    else:
+        i, j = np.nonzero(near)
+        sim[i, j] = iou_bev_pairs(boxes[i], boxes[j])
+    return near & (sim > thre)
+
+
+def _greedy(suppress: np.ndarray) -> np.ndarray:
+    """Indices kept by greedy NMS given the upper-triangular suppression relation."""
+    n = len(suppress)
+    alive = np.ones(n, dtype=bool)
+    for i in np.flatnonzero(suppress.any(axis=1)):     # only rows that can suppress anything
+        if alive[i]:
+            alive &= ~suppress[i]
+    return np.flatnonzero(alive)

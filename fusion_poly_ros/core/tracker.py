@@ -1,0 +1,338 @@
+"""FusionPolyTracker: one step per sync or async tick over struct-of-arrays track state."""
+from __future__ import annotations
+
+import time
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import motion
+from .config import TrackerConfig
+from .facm import CameraMatches, match_2d, match_3d
+from .fate import Lifecycle
+from .gaam import GaamSettings, refine
+from .kalman import kf_predict_cov, kf_update
+from .preprocess import FusedDetections, fuse, scale_nms, score_filter, validate_2d, validate_3d
+from .projection import camera_points
+from .types import CLASSES, CameraView, Detections3D, Tick, Tracks, UpdateKind
+
+DMAX = max(motion.STATE_DIM.values())
+MODEL_INDEX = {m: i for i, m in enumerate(motion.MODELS)}
+
+
+@dataclass
+class TrackState:
+    """All live tracks as aligned arrays (state padded to DMAX columns)."""
+
+    id: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    label: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    X: np.ndarray = field(default_factory=lambda: np.zeros((0, DMAX)))
+    P: np.ndarray = field(default_factory=lambda: np.zeros((0, DMAX, DMAX)))
+    score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    score_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    n_records: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    hits: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    miss: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    age: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    kind: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+    out_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    out_velocity: np.ndarray = field(default_factory=lambda: np.full((0, 2), np.nan))
+
+    def __len__(self) -> int:
+        return len(self.id)
+
+    def keep(self, mask: np.ndarray) -> None:
+        for name, value in vars(self).items():
+            setattr(self, name, value[mask])
+
+    def append(self, other: "TrackState") -> None:
+        for name, value in vars(self).items():
+            setattr(self, name, np.concatenate([value, getattr(other, name)]))
+
+
+class FusionPolyTracker:
+    """Fusion-Poly: GAAM + FACM + FATE over 3D and per-camera 2D detections.
+
+    `step(tick)` returns the reported tracks. Counters of dropped input and GAAM outcomes are in `stats`,
+    per-stage wall times (ms, cumulative) in `timings`.
+    """
+
+    def __init__(self, config: TrackerConfig):
+        self.cfg = config
+        self.params = config.classes
+        self.life = Lifecycle(config)
+        g = config.gaam
+        self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
+        self._noise = self._noise_tables()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all tracks, ids and the clock."""
+        self.tracks = TrackState()
+        self.next_id = 0
+        self.last_stamp: float | None = None
+        self.last_output = Tracks.empty()
+        self.stats: Counter = Counter()
+        self.timings: dict[str, float] = defaultdict(float)
+
+    # ----------------------------------------------------------------- public step
+    def step(self, tick: Tick) -> Tracks:
+        """Advance to `tick` and return the tracks reported at it."""
+        if self.last_stamp is not None and not tick.stamp > self.last_stamp:
+            self.stats["tick_not_after_previous"] += 1
+            return self.last_output
+        if not tick.sync and not self.cfg.switches["use_async"]:
+            self.stats["async_tick_ignored"] += 1
+            return self.last_output
+        self.stats["sync_ticks" if tick.sync else "async_ticks"] += 1
+        cameras = self._clean_cameras(tick.cameras)
+        self._timed("predict", self._predict, tick)
+        if tick.sync:
+            self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
+        else:
+            self._async(tick, cameras)
+        out = self._timed("lifecycle", self._finish, tick.sync)
+        self.last_stamp, self.last_output = tick.stamp, out
+        return out
+
+    # ----------------------------------------------------------------- stages
+    def _clean_cameras(self, cameras: tuple[CameraView, ...]) -> tuple[CameraView, ...]:
+        out = []
+        for cam in cameras:
+            if not (np.isfinite(cam.K).all() and np.isfinite(cam.world_to_cam).all()) or cam.width <= 0:
+                self.stats["camera_bad_calibration"] += 1
+                continue
+            dets = validate_2d(cam.dets, self.stats)
+            out.append(cam if dets is cam.dets else CameraView(cam.name, cam.stamp, cam.K, cam.world_to_cam,
+                                                                cam.width, cam.height, dets))
+        return tuple(out)
+
+    def _dt(self, tick: Tick) -> float:
+        if self.cfg.official_compat:
+            t = self.cfg.timing
+            return t["compat_dt_async"] if self.cfg.switches["use_async"] else t["compat_dt_sync"]
+        dt = 0.0 if self.last_stamp is None else tick.stamp - self.last_stamp
+        if dt > self.cfg.timing["max_dt"]:
+            self.stats["dt_clipped"] += 1
+            dt = self.cfg.timing["max_dt"]
+        return dt
+
+    def _predict(self, tick: Tick) -> None:
+        tr = self.tracks
+        tr.kind[:] = UpdateKind.PREDICTED
+        tr.out_velocity[:] = np.nan
+        if not len(tr):
+            return
+        dt = self._dt(tick)
+        grow_cov = tick.sync or not self.cfg.official_compat
+        q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing["q_reference_dt"]
+        for model, idx in self._model_groups():
+            d = motion.STATE_DIM[model]
+            X, F = motion.predict(model, tr.X[idx, :d], dt)
+            tr.X[idx, :d] = X
+            if grow_cov:
+                Q = self._noise[model][0][tr.label[idx]] * q_scale
+                tr.P[np.ix_(idx, range(d), range(d))] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
+        tr.score = self.life.predict(tr.score, tr.label, tick.sync)
+        tr.age += 1
+        if tick.sync:
+            tr.miss += 1
+
+    def _sync(self, tick: Tick, dets: Detections3D, cameras: tuple[CameraView, ...]) -> None:
+        sw, p = self.cfg.switches, self.params
+        if sw["facm"] or sw["gaam"]:
+            fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
+        else:
+            fused = FusedDetections(Detections3D.empty(), np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)),
+                                    dets, tuple(c.dets for c in cameras))
+        pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
+                                                       self.cfg.association["nms_gate"]))
+        mix = fused.mix
+        if sw["gaam"] and len(mix):
+            mix = self._timed("gaam", refine, mix, fused.mix_box2d, fused.mix_camera, cameras, self.gaam, self.stats)
+        groups = [(mix, fused.mix_s2d, p.theta_fm, UpdateKind.MIX), (pure3d, np.zeros(len(pure3d)), p.theta_sm,
+                                                                    UpdateKind.LIDAR)]
+        if not sw["facm"]:
+            groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))], p.theta_fm,
+                       UpdateKind.LIDAR)]
+        free = np.ones(len(self.tracks), dtype=bool)
+        births = []
+        for stage, (d, s2d, limit, kind) in enumerate(groups, start=1):
+            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, free, limit, sw["facm"])
+            self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
+            free[cols] = False
+            unmatched = np.ones(len(d), dtype=bool)
+            unmatched[rows] = False
+            births.append((d.subset(unmatched), s2d[unmatched], kind))
+        if sw["facm"]:
+            self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, free, p.theta_tm, True)
+        for d, s2d, kind in births:
+            self._birth(d, s2d, kind)
+
+    def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
+        if self.cfg.switches["facm"]:
+            free = np.ones(len(self.tracks), dtype=bool)
+            self._timed("async", self._stage_2d, tick, cameras, tuple(c.dets for c in cameras), free,
+                        self.params.theta_async, False)
+
+    def _stage_3d(self, dets: Detections3D, free: np.ndarray, limit: np.ndarray, facm: bool):
+        idx = np.flatnonzero(free)
+        metric = self.params.metric if facm else ("agiou_3d",) * len(CLASSES)
+        boxes, _ = self._track_output(idx)
+        rows, cols = match_3d(dets, boxes, self.tracks.label[idx], limit, metric,
+                              self.cfg.association["center_gate"])
+        return rows, idx[cols]
+
+    def _stage_2d(self, tick: Tick, cameras, dets2d, free: np.ndarray, limit: np.ndarray, sync: bool) -> None:
+        idx = np.flatnonzero(free)
+        if not len(idx):
+            return
+        boxes, vel = self._track_output(idx)
+        shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
+        m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
+                     self.gaam.integer_projection)
+        if not len(m.track):
+            return
+        local = np.unique(m.track)
+        s2d = m.best_score(len(idx))[local]
+        rows = idx[local]
+        tr = self.tracks
+        tr.score[rows] = self.life.observe_2d(tr.score[rows], s2d, tr.label[rows], sync)
+        self._record_hit(rows, UpdateKind.CAMERA_SYNC if sync else UpdateKind.CAMERA_ASYNC)
+        if not sync:
+            self._camera_motion_update(rows, m, local, cameras, dets2d)
+
+    # ----------------------------------------------------------------- updates
+    def _update_3d(self, rows: np.ndarray, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
+        if not len(rows):
+            return
+        tr = self.tracks
+        z = np.concatenate([dets.boxes[:, :6], dets.velocity, dets.boxes[:, 6:7]], axis=1)
+        for model, sel in self._model_groups(rows):
+            r, d = rows[sel], motion.STATE_DIM[model]
+            z_hat, H = motion.measure(model, tr.X[r, :d])
+            R = self._noise[model][1][tr.label[r]]
+            X, P = kf_update(tr.X[r, :d], tr.P[r, :d, :d], z[sel], z_hat, H, R, motion.YAW_INDEX[model])
+            tr.X[r, :d] = X
+            tr.P[np.ix_(r, range(d), range(d))] = P
+        tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows])
+        self._record_hit(rows, kind)
+
+    def _camera_motion_update(self, rows, m: CameraMatches, local, cameras, dets2d) -> None:
+        """Async: the best camera's 2D box centre updates the position with R = gamma C (none if gamma is huge)."""
+        std = self.cfg.fate["camera_center_std_px"]
+        var = self.cfg.fate["gamma"] * std * std
+        if var >= 1e9:
+            self.stats["camera_motion_updates_skipped"] += len(rows)
+            return
+        order = np.lexsort((-m.score, m.track))
+        first = order[np.r_[True, m.track[order][1:] != m.track[order][:-1]]]
+        tr = self.tracks
+        for c in np.unique(m.camera[first]):
+            pick = first[m.camera[first] == c]
+            r = rows[np.searchsorted(local, m.track[pick])]
+            cam, box = cameras[c], dets2d[c].boxes[m.det[pick]]
+            z = np.stack([(box[:, 0] + box[:, 2]) / 2, (box[:, 1] + box[:, 3]) / 2], axis=1)
+            z_hat, J = _project_center(tr.X[r, :3], cam)
+            for model, sel in self._model_groups(r):
+                rr, d = r[sel], motion.STATE_DIM[model]
+                H = np.zeros((len(rr), 2, d))
+                H[:, :, :3] = J[sel]
+                X, P = kf_update(tr.X[rr, :d], tr.P[rr, :d, :d], z[sel], z_hat[sel], H, np.full(2, var),
+                                 motion.YAW_INDEX[model], meas_yaw_index=None)
+                tr.X[rr, :d] = X
+                tr.P[np.ix_(rr, range(d), range(d))] = P
+            self.stats["camera_motion_updates"] += len(r)
+
+    def _record_hit(self, rows: np.ndarray, kind: UpdateKind) -> None:
+        tr = self.tracks
+        tr.hits[rows] += 1
+        tr.miss[rows] = 0
+        tr.kind[rows] = kind
+
+    def _birth(self, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
+        n = len(dets)
+        if not n:
+            return
+        new = TrackState(
+            id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(), X=np.zeros((n, DMAX)),
+            P=np.zeros((n, DMAX, DMAX)), score=self.life.birth_score(dets.score, s2d, dets.label),
+            score_sum=np.zeros(n), n_records=np.zeros(n, np.int64), hits=np.ones(n, np.int64),
+            miss=np.zeros(n, np.int64), age=np.zeros(n, np.int64), kind=np.full(n, UpdateKind.BIRTH, np.int8),
+            out_score=np.zeros(n), out_velocity=dets.velocity.copy())
+        self.next_id += n
+        models = np.array([MODEL_INDEX[self.params.motion_model[c]] for c in range(len(CLASSES))])[dets.label]
+        for mi in np.unique(models):
+            model, sel = motion.MODELS[mi], np.flatnonzero(models == mi)
+            d = motion.STATE_DIM[model]
+            new.X[sel, :d] = motion.init_state(model, dets.boxes[sel], dets.velocity[sel])
+            p0 = self._noise[model][2][dets.label[sel]]
+            new.P[sel[:, None], np.arange(d), np.arange(d)] = p0
+        raw = self.cfg.official_compat
+        new.out_score = dets.score.copy() if raw else new.score.copy()
+        self.tracks.append(new)
+
+    # ----------------------------------------------------------------- lifecycle and output
+    def _finish(self, sync: bool) -> Tracks:
+        tr = self.tracks
+        born = tr.kind == UpdateKind.BIRTH
+        tr.score_sum += tr.score
+        tr.n_records += 1
+        dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label) & ~born
+        self.stats["tracks_ended"] += int(dead.sum())
+        tr.keep(~dead)
+        confirmed = tr.hits >= self.life.min_hit[tr.label]
+        report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate["punish_num"]))
+        boxes, vel = self._track_output(report)
+        born = tr.kind[report] == UpdateKind.BIRTH
+        vel[born] = tr.out_velocity[report[born]]
+        score = np.where(born, tr.out_score[report], tr.score[report])
+        return Tracks(tr.id[report].copy(), tr.label[report].copy(), np.maximum(score, 0.0), boxes, vel,
+                      tr.age[report].copy(), tr.hits[report].copy(), tr.kind[report].copy())
+
+    def _track_output(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        boxes, vel = np.zeros((len(idx), 7)), np.zeros((len(idx), 2))
+        for model, sel in self._model_groups(idx):
+            d = motion.STATE_DIM[model]
+            boxes[sel], vel[sel] = motion.to_output(model, self.tracks.X[idx[sel], :d])
+        return boxes, vel
+
+    def _model_groups(self, rows: np.ndarray | None = None):
+        """(model name, positions into `rows`) per motion model present (all tracks if rows is None)."""
+        rows = np.arange(len(self.tracks)) if rows is None else rows
+        names = self.params.motion_model
+        models = np.array([MODEL_INDEX[names[c]] for c in range(len(CLASSES))])[self.tracks.label[rows]]
+        for mi in np.unique(models):
+            sel = np.flatnonzero(models == mi)
+            yield motion.MODELS[mi], sel
+
+    def _noise_tables(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per model: (Q, R, P0) diagonals stacked per class, indexable by label."""
+        out = {}
+        for model in set(self.params.motion_model):
+            per_class = [motion.noise(model, c) for c in CLASSES]
+            out[model] = tuple(np.stack([pc[i] for pc in per_class]) for i in range(3))
+        return out
+
+    def _timed(self, name: str, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        self.timings[name] += (time.perf_counter() - t0) * 1e3
+        return out
+
+
+def _concat(a: Detections3D, b: Detections3D) -> Detections3D:
+    return Detections3D(np.concatenate([a.boxes, b.boxes]), np.concatenate([a.velocity, b.velocity]),
+                        np.concatenate([a.score, b.score]), np.concatenate([a.label, b.label]))
+
+
+def _project_center(points: np.ndarray, cam: CameraView) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N, 2) of world points and their Jacobian d(u, v)/d(x, y, z), (N, 2, 3)."""
+    pc = camera_points(points, cam.world_to_cam)
+    R = cam.world_to_cam[:3, :3]
+    fx, fy, cx, cy = cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]
+    z = pc[:, 2:3]
+    uv = np.stack([fx * pc[:, 0] / z[:, 0] + cx, fy * pc[:, 1] / z[:, 0] + cy], axis=1)
+    J = np.stack([fx / z * (R[0] - pc[:, 0:1] / z * R[2]), fy / z * (R[1] - pc[:, 1:2] / z * R[2])], axis=1)
+    return uv, J

@@ -25,6 +25,7 @@ def _in_hull(uv: np.ndarray, q: np.ndarray) -> np.ndarray:
 
     d1, d2, d3 = cross(a, b, p), cross(b, c, p), cross(c, a, p)
     inside = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+    inside &= cross(a, b, c) != 0            # a degenerate triangle would contain its whole line
     return inside.any(axis=1)
 
 
@@ -54,7 +55,7 @@ def _clip_exact(uv: np.ndarray, width: float, height: float) -> tuple[np.ndarray
         for edge in (lo[axis], hi[axis]):
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (edge - p[..., axis]) / d[..., axis]
-            coord = p[..., other] + t * d[..., other]
+                coord = p[..., other] + t * d[..., other]                     # NaN for repeated points
             ok = (t >= 0) & (t <= 1) & (coord >= lo[other]) & (coord <= hi[other])
             pt = np.empty(p.shape)
             pt[..., axis], pt[..., other] = edge, coord

@@ -1,0 +1,115 @@
+"""LAP with lapjv cost-limit semantics (maximum weight matching on limit - cost) and the cost gates."""
+import numpy as np
+import pytest
+
+from fusion_poly_ros.core.assignment import assign, gated_cost
+
+
+def _best_weight(cost: np.ndarray, limit: np.ndarray) -> float:
+    """Brute force: the best sum(limit - cost) over partial matchings using only pairs with cost < limit."""
+    r, m = cost.shape
+
+    def rec(i: int, used: frozenset) -> float:
+        if i == r:
+            return 0.0
+        best = rec(i + 1, used)                     # row i unmatched
+        for j in range(m):
+            if j not in used and cost[i, j] < limit[i, j]:
+                best = max(best, limit[i, j] - cost[i, j] + rec(i + 1, used | {j}))
+        return best
+
+    return rec(0, frozenset())
+
+
+def _check_matching(rows, cols, cost, limit):
+    assert len(set(rows.tolist())) == len(rows) and len(set(cols.tolist())) == len(cols)
+    assert np.all(np.isfinite(cost[rows, cols]))
+    assert np.all(cost[rows, cols] <= limit[rows, cols])
+    return float(np.sum(limit[rows, cols] - cost[rows, cols]))
+
+
+def test_reference_example_prefers_two_medium_pairs():
+    rows, cols = assign(np.array([[0.30, 0.40], [0.35, 0.90]]), 0.5)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == [(0, 1), (1, 0)]
+
+
+def test_cost_limit_semantics_differ_from_hungarian_then_threshold():
+    # min total cost picks the cross pairs (0.8 < 0.9), both below the limit; but with L = 0.5 they are worth
+    # 0.1 + 0.1, while the excellent pair (0, 0) alone is worth 0.5 (its partner (1, 1) is above the limit)
+    rows, cols = assign(np.array([[0.0, 0.4], [0.4, 0.9]]), 0.5)
+    assert list(zip(rows.tolist(), cols.tolist())) == [(0, 0)]
+
+
+def test_pairs_above_the_limit_are_never_matched():
+    cost = np.array([[0.6, 0.7], [0.51, np.inf]])
+    rows, cols = assign(cost, 0.5)
+    assert len(rows) == 0 and len(cols) == 0
+    rows, cols = assign(np.array([[0.6, 0.49]]), 0.5)
+    assert rows.tolist() == [0] and cols.tolist() == [1]
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_assign_equals_brute_force_with_inf_and_class_limits(seed):
+    rng = np.random.default_rng(seed)
+    r, m = rng.integers(0, 6), rng.integers(0, 6)
+    class_limit = np.array([0.5, 1.1, 1.8])
+    row_cls, col_cls = rng.integers(0, 3, r), rng.integers(0, 3, m)
+    cost = rng.uniform(0.0, 2.0, (r, m))
+    cost[rng.random((r, m)) < 0.25] = np.inf
+    cost[row_cls[:, None] != col_cls[None, :]] = np.inf          # one solve over several class slices
+    limit = np.minimum(class_limit[row_cls][:, None], class_limit[col_cls][None, :])
+    rows, cols = assign(cost, class_limit[row_cls], class_limit[col_cls])
+    got = _check_matching(rows, cols, cost, limit)
+    assert got == pytest.approx(_best_weight(cost, limit), abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_assign_equals_brute_force_with_scalar_limit(seed):
+    rng = np.random.default_rng(1000 + seed)
+    cost = rng.uniform(0.0, 1.0, (rng.integers(1, 6), rng.integers(1, 6)))
+    cost[rng.random(cost.shape) < 0.2] = np.inf
+    L = float(rng.uniform(0.2, 0.9))
+    rows, cols = assign(cost, L)
+    limit = np.full(cost.shape, L)
+    assert _check_matching(rows, cols, cost, limit) == pytest.approx(_best_weight(cost, limit), abs=1e-12)
+
+
+def test_empty_and_all_inf():
+    for shape in [(0, 0), (0, 3), (3, 0)]:
+        rows, cols = assign(np.zeros(shape), 0.5)
+        assert rows.shape == (0,) and cols.shape == (0,)
+    rows, cols = assign(np.full((3, 2), np.inf), 0.5)
+    assert len(rows) == 0
+
+
+def test_per_row_limit_needs_column_limit():
+    with pytest.raises(ValueError, match="col_limit"):
+        assign(np.zeros((2, 2)), np.array([0.5, 0.5]))
+
+
+# ------------------------------------------------------------------ gated_cost
+
+def test_gated_cost_class_gate():
+    sim = np.array([[0.9, 0.2], [0.4, 0.7]])
+    cost = gated_cost(sim, np.array([2, 4]), np.array([2, 2]))
+    np.testing.assert_allclose(cost, [[0.1, 0.8], [np.inf, np.inf]])
+
+
+def test_gated_cost_distance_gate_is_strict():
+    sim = np.zeros((1, 3))
+    dist = np.array([[2.999, 3.0, 10.0]])
+    cost = gated_cost(sim, np.zeros(1, int), np.zeros(3, int), dist, 3.0)
+    np.testing.assert_array_equal(cost, [[1.0, np.inf, np.inf]])
+    # NaN distances are gated out as well; without max_distance there is no distance gate
+    cost = gated_cost(sim, np.zeros(1, int), np.zeros(3, int), np.array([[np.nan, 1.0, 1.0]]), 3.0)
+    assert np.isinf(cost[0, 0])
+    np.testing.assert_array_equal(gated_cost(sim, np.zeros(1, int), np.zeros(3, int), dist, None), [[1, 1, 1]])
+
+
+def test_gated_cost_feeds_assign():
+    # (0, 0) is beyond the gate and column 1 is another class: only (1, 0) is legal
+    sim = np.array([[0.95, 0.6], [0.2, 0.9]])
+    dist = np.array([[5.0, 1.0], [0.5, 0.5]])
+    cost = gated_cost(sim, np.array([0, 0]), np.array([0, 1]), dist, 3.0)
+    rows, cols = assign(cost, 1.0)
+    assert list(zip(rows.tolist(), cols.tolist())) == [(1, 0)]

@@ -1,0 +1,175 @@
+"""PointCloud2 used as a table: one point per row, named scalar fields, vectorised via structured dtypes."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .backend import MsgTypes, from_time, make_header
+from .errors import DecodeError
+
+INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
+_NP_CODE = {INT8: "i1", UINT8: "u1", INT16: "i2", UINT16: "u2", INT32: "i4", UINT32: "u4",
+            FLOAT32: "f4", FLOAT64: "f8"}
+_TYPE_NAME = {INT8: "INT8", UINT8: "UINT8", INT16: "INT16", UINT16: "UINT16", INT32: "INT32",
+              UINT32: "UINT32", FLOAT32: "FLOAT32", FLOAT64: "FLOAT64"}
+FLOATS = (FLOAT32, FLOAT64)
+INTEGERS = (INT8, UINT8, INT16, UINT16, INT32, UINT32)
+
+
+@dataclass(frozen=True)
+class Column:
+    """One table field: wire datatype written by encoders, datatypes accepted by decoders."""
+
+    name: str
+    datatype: int
+    accept: tuple[int, ...]
+
+
+def float_column(name: str) -> Column:
+    """A FLOAT32 column (FLOAT64 also accepted on decode)."""
+    return Column(name, FLOAT32, FLOATS)
+
+
+def int_column(name: str, datatype: int) -> Column:
+    """An integer column (any integer type of at most 32 bits accepted on decode)."""
+    return Column(name, datatype, INTEGERS)
+
+
+@dataclass(frozen=True)
+class Table:
+    """Decoded table: columns (native dtypes, n rows each), stamp (s), frame_id."""
+
+    columns: dict[str, np.ndarray]
+    stamp: float
+    frame_id: str
+    rows: int
+
+
+def layout(columns: Sequence[Column]) -> tuple[list[tuple[str, int, int]], int]:
+    """(name, offset, datatype) per column with natural alignment, and the point_step (multiple of 4)."""
+    offset, out = 0, []
+    for col in columns:
+        size = np.dtype(_NP_CODE[col.datatype]).itemsize
+        offset = -(-offset // size) * size
+        out.append((col.name, offset, col.datatype))
+        offset += size
+    return out, -(-offset // 4) * 4
+
+
+def encode_table(types: MsgTypes, columns: Sequence[Column], values: Mapping[str, np.ndarray],
+                 stamp: float, frame_id: str) -> Any:
+    """PointCloud2 (height 1, little endian, dense) holding `values[name]` for every column."""
+    fields, step = layout(columns)
+    n = len(np.asarray(values[columns[0].name]))
+    dtype = np.dtype({"names": [f[0] for f in fields], "formats": ["<" + _NP_CODE[f[2]] for f in fields],
+                      "offsets": [f[1] for f in fields], "itemsize": step})
+    rows = np.zeros(n, dtype=dtype)
+    for name, _, _ in fields:
+        col = np.asarray(values[name]).reshape(-1)
+        if len(col) != n:
+            raise ValueError(f"column {name!r} has {len(col)} rows, expected {n}")
+        rows[name] = col
+    point_fields = [types.new("sensor_msgs/msg/PointField", name=name, offset=off, datatype=dt, count=1)
+                    for name, off, dt in fields]
+    return types.new(
+        "sensor_msgs/msg/PointCloud2", header=make_header(types, stamp, frame_id), height=1, width=n,
+        fields=point_fields, is_bigendian=False, point_step=step, row_step=step * n,
+        data=_uint8_payload(types, rows.tobytes()), is_dense=True)
+
+
+def _uint8_payload(types: MsgTypes, raw: bytes) -> Any:
+    # rclpy converts bytes to array('B') cheaply; rosbags dataclasses carry uint8 ndarrays.
+    return raw if types.backend == "rclpy" else np.frombuffer(raw, dtype=np.uint8)
+
+
+def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2") -> Table:
+    """Validate the structure of a PointCloud2 table and return its required columns; raises DecodeError."""
+    try:
+        height, width = _uint(msg.height, "height", what), _uint(msg.width, "width", what)
+        step, row_step = _uint(msg.point_step, "point_step", what), _uint(msg.row_step, "row_step", what)
+        fields = _field_map(msg.fields, what)
+        big = bool(msg.is_bigendian)
+        data = _as_bytes(msg.data, what)
+        stamp, frame_id = from_time(msg.header.stamp), str(msg.header.frame_id)
+    except AttributeError as exc:
+        raise DecodeError(f"{what}: not a PointCloud2-like message ({exc})") from exc
+    n = height * width
+    if n and step == 0:
+        raise DecodeError(f"{what}: point_step is 0 for {n} points")
+    if row_step < width * step:
+        raise DecodeError(f"{what}: row_step {row_step} < width {width} * point_step {step}")
+    if len(data) != row_step * height:
+        raise DecodeError(f"{what}: data has {len(data)} bytes, expected row_step*height = {row_step * height}")
+    dtype = _row_dtype(columns, fields, step, big, what)
+    if row_step != width * step:
+        data = data.reshape(height, row_step)[:, :width * step].reshape(-1)
+    rows = np.frombuffer(data.tobytes(), dtype=dtype, count=n)
+    cols = {c.name: rows[c.name].copy() for c in columns}
+    return Table(cols, stamp, frame_id, n)
+
+
+def _row_dtype(columns: Sequence[Column], fields: dict[str, Any], step: int, big: bool,
+               what: str) -> np.dtype:
+    names, formats, offsets = [], [], []
+    order = ">" if big else "<"
+    for col in columns:
+        f = fields.get(col.name)
+        if f is None:
+            raise DecodeError(f"{what}: required field {col.name!r} is missing (have {sorted(fields)})")
+        datatype, offset, count = f
+        if datatype not in col.accept:
+            allowed = "/".join(_TYPE_NAME[t] for t in col.accept)
+            got = _TYPE_NAME.get(datatype, str(datatype))
+            raise DecodeError(f"{what}: field {col.name!r} has datatype {got}, expected {allowed}")
+        if count != 1:
+            raise DecodeError(f"{what}: field {col.name!r} has count {count}, expected 1")
+        size = np.dtype(_NP_CODE[datatype]).itemsize
+        if offset + size > step:
+            raise DecodeError(f"{what}: field {col.name!r} (offset {offset}, {size} bytes) exceeds "
+                              f"point_step {step}")
+        names.append(col.name)
+        formats.append(order + _NP_CODE[datatype])
+        offsets.append(offset)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": max(step, 1)})
+
+
+def _field_map(fields: Any, what: str) -> dict[str, tuple[int, int, int]]:
+    out: dict[str, tuple[int, int, int]] = {}
+    for f in fields:
+        name = str(f.name)
+        if name in out:
+            raise DecodeError(f"{what}: field {name!r} appears twice")
+        out[name] = (_uint(f.datatype, f"fields[{name}].datatype", what),
+                     _uint(f.offset, f"fields[{name}].offset", what),
+                     _uint(f.count, f"fields[{name}].count", what))
+    return out
+
+
+def _uint(value: Any, name: str, what: str) -> int:
+    try:
+        v = int(value)
+    except (TypeError, ValueError) as exc:
+        raise DecodeError(f"{what}: {name} is not an integer ({value!r})") from exc
+    if v < 0 or v >= 2 ** 32:
+        raise DecodeError(f"{what}: {name} = {v} is outside uint32")
+    return v
+
+
+def _as_bytes(data: Any, what: str) -> np.ndarray:
+    if isinstance(data, np.ndarray):
+        if data.dtype != np.uint8:
+            raise DecodeError(f"{what}: data has dtype {data.dtype}, expected uint8")
+        return data.reshape(-1)
+    try:
+        return np.frombuffer(data, dtype=np.uint8)
+    except (TypeError, ValueError):
+        pass
+    try:
+        values = np.asarray(list(data), dtype=np.int64).reshape(-1)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise DecodeError(f"{what}: data is not a byte sequence ({exc})") from exc
+    if values.size and (values.min() < 0 or values.max() > 255):
+        raise DecodeError(f"{what}: data holds values outside 0..255")
+    return values.astype(np.uint8)

@@ -69,10 +69,10 @@ def decode_detections3d(msg: Any, classes: ClassMap | None = None) -> Decoded3D:
         return decode_detection3d_array(msg, classes)
     t = decode_table(msg, DET3D_COLUMNS, "3D detection table")
     c = t.columns
-    boxes = np.stack([c[k].astype(np.float64) for k in ("x", "y", "z", "w", "l", "h", "yaw")], axis=1)
-    vel = np.stack([c["vx"], c["vy"]], axis=1).astype(np.float64)
+    boxes = np.stack([c[k] for k in ("x", "y", "z", "w", "l", "h", "yaw")], axis=1)
+    vel = np.stack([c["vx"], c["vy"]], axis=1)
     labels = (classes or get_class_map()).to_core(c["class_id"])
-    return finish_3d(boxes, vel, c["score"].astype(np.float64), labels, t.stamp, t.frame_id)
+    return finish_3d(boxes, vel, c["score"], labels, t.stamp, t.frame_id)
 
 
 def decode_detections2d(msg: Any, classes: ClassMap | None = None) -> Decoded2D:
@@ -82,9 +82,9 @@ def decode_detections2d(msg: Any, classes: ClassMap | None = None) -> Decoded2D:
         return decode_detection2d_array(msg, classes)
     t = decode_table(msg, DET2D_COLUMNS, "2D detection table")
     c = t.columns
-    boxes = np.stack([c[k].astype(np.float64) for k in ("x1", "y1", "x2", "y2")], axis=1)
+    boxes = np.stack([c[k] for k in ("x1", "y1", "x2", "y2")], axis=1)
     labels = (classes or get_class_map()).to_core(c["class_id"])
-    return finish_2d(boxes, c["score"].astype(np.float64), labels, t.stamp, t.frame_id)
+    return finish_2d(boxes, c["score"], labels, t.stamp, t.frame_id)
 
 
 def finish_3d(boxes: np.ndarray, vel: np.ndarray, score: np.ndarray, labels: np.ndarray, stamp: float,

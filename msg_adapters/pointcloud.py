@@ -39,7 +39,7 @@ def int_column(name: str, datatype: int) -> Column:
 
 @dataclass(frozen=True)
 class Table:
-    """Decoded table: columns (native dtypes, n rows each), stamp (s), frame_id."""
+    """Decoded table: columns (float64 for float columns, int64 otherwise; n rows each), stamp (s), frame_id."""
 
     columns: dict[str, np.ndarray]
     stamp: float
@@ -106,7 +106,8 @@ def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2")
     if row_step != width * step:
         data = data.reshape(height, row_step)[:, :width * step].reshape(-1)
     rows = np.frombuffer(data.tobytes(), dtype=dtype, count=n)
-    cols = {c.name: rows[c.name].copy() for c in columns}
+    with np.errstate(invalid="ignore"):          # signalling-NaN bit patterns are fine: rows get dropped
+        cols = {c.name: rows[c.name].astype(np.float64 if c.accept == FLOATS else np.int64) for c in columns}
     return Table(cols, stamp, frame_id, n)
 
 

@@ -58,17 +58,19 @@ def encode_tracks(tracks: Tracks, stamp: float, frame_id: str, types: Any = None
 def decode_tracks(msg: Any, classes: ClassMap | None = None) -> DecodedTracks:
     """Tracks from a tracks table; rows with non-finite values or unknown classes are dropped and counted."""
     t = decode_table(msg, TRACK_COLUMNS, "tracks table")
-    c = {k: v.astype(np.float64) for k, v in t.columns.items()}
+    c = t.columns
     quat = np.stack([c["qx"], c["qy"], c["qz"], c["qw"]], axis=1)
-    boxes = np.stack([c["x"], c["y"], c["z"], c["w"], c["l"], c["h"], quat_to_yaw(quat)], axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):     # garbage rows become non-finite and are dropped
+        yaw = quat_to_yaw(quat)
+    boxes = np.stack([c["x"], c["y"], c["z"], c["w"], c["l"], c["h"], yaw], axis=1)
     vel = np.stack([c["vx"], c["vy"]], axis=1)
-    labels = (classes or get_class_map()).to_core(t.columns["class_id"])
+    labels = (classes or get_class_map()).to_core(c["class_id"])
     keep, dropped = drop_rows(t.rows, {
-        "non_finite": ~(np.isfinite(boxes).all(1) & np.isfinite(vel).all(1) & np.isfinite(c["score"])),
+        "non_finite": ~(np.isfinite(boxes).all(1) & np.isfinite(vel).all(1) & np.isfinite(quat).all(1)
+                        & np.isfinite(c["score"])),
         "unknown_class": labels < 0,
     })
     tracks = Tracks(
-        id=t.columns["id"][keep].astype(np.int64), label=labels[keep], score=c["score"][keep],
-        boxes=boxes[keep], velocity=vel[keep], age=t.columns["age"][keep].astype(np.int64),
-        hits=t.columns["hits"][keep].astype(np.int64), update_kind=t.columns["update_kind"][keep].astype(np.int8))
+        id=c["id"][keep], label=labels[keep], score=c["score"][keep], boxes=boxes[keep], velocity=vel[keep],
+        age=c["age"][keep], hits=c["hits"][keep], update_kind=c["update_kind"][keep].astype(np.int8))
     return DecodedTracks(tracks, t.stamp, t.frame_id, dropped)

@@ -1,0 +1,247 @@
+"""RawTick + calibration + ego poses -> core Tick (pure numpy/scipy, no ROS).
+
+Frames
+- world: fixed frame of the ego pose (`world_frame`, e.g. "map"; nuScenes "global").
+- ego: vehicle body frame (`ego_frame`, e.g. "base_link"). Ego pose = T_world<-ego (nuScenes ego2global).
+- camera: optical frame (z forward, x right, y down). Extrinsics = T_ego<-cam (nuScenes cam2ego, ROS
+  TransformStamped ego -> camera).
+3D detections arrive in the frame named by their header: world (used as is) or ego (moved to world with the pose
+at the LiDAR stamp: centre transformed, yaw += pose heading, velocity rotated: velocities are over-ground
+velocities expressed in the message frame's axes). Each camera view gets
+world_to_cam = inv(T_ego<-cam) @ inv(T_world<-ego(t_cam)), using the pose at THAT camera's own stamp.
+"""
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, Tick
+from fusion_poly_ros.sync import RawTick
+from msg_adapters.transforms import invert, wrap_angle
+
+
+class PoseBuffer:
+    """Ego poses T_world<-ego by stamp; linear translation + slerp rotation between samples.
+
+    Beyond the first/last sample the end segment is extrapolated (a single sample is held constant) up to
+    `max_extrapolation` seconds; further away the query has no pose. Poses older than the newest - `max_age`
+    are pruned; a pose older than that (the input looped back in time) clears the buffer first ("jumps").
+    Counters in `stats`.
+    """
+
+    def __init__(self, max_extrapolation: float = 0.1, max_age: float = 60.0) -> None:
+        self.max_extrapolation, self.max_age = float(max_extrapolation), float(max_age)
+        self._stamps: list[float] = []
+        self._trans: list[np.ndarray] = []
+        self._quat: list[np.ndarray] = []
+        self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.stats = {"added": 0, "interpolated": 0, "extrapolated": 0, "no_pose": 0, "rejected": 0, "jumps": 0}
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def clear(self) -> None:
+        """Forget all poses (e.g. when the input loops)."""
+        self._stamps, self._trans, self._quat, self._arrays = [], [], [], None
+
+    def add(self, stamp: float, world_from_ego: np.ndarray) -> bool:
+        """Store a pose (a pose at an existing stamp replaces it); False (counted) if not finite."""
+        m = np.asarray(world_from_ego, dtype=np.float64).reshape(4, 4)
+        if not (np.isfinite(m).all() and np.isfinite(stamp)):
+            self.stats["rejected"] += 1
+            return False
+        q = Rotation.from_matrix(m[:3, :3]).as_quat()
+        if self._stamps and stamp < self._stamps[-1] - self.max_age:
+            self.clear()
+            self.stats["jumps"] += 1
+        i = bisect.bisect_left(self._stamps, stamp)
+        if i < len(self._stamps) and self._stamps[i] == stamp:
+            self._trans[i], self._quat[i] = m[:3, 3].copy(), q
+        else:
+            self._stamps.insert(i, float(stamp))
+            self._trans.insert(i, m[:3, 3].copy())
+            self._quat.insert(i, q)
+        self._prune()
+        self._arrays = None
+        self.stats["added"] += 1
+        return True
+
+    def at(self, stamp: float) -> np.ndarray | None:
+        """T_world<-ego at `stamp`, or None (counted as no_pose)."""
+        poses, ok = self.at_many([stamp])
+        return poses[0] if ok[0] else None
+
+    def at_many(self, stamps: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 4, 4) poses (NaN where unavailable) and the (n,) validity mask."""
+        s = np.asarray(stamps, dtype=np.float64).reshape(-1)
+        out = np.full((len(s), 4, 4), np.nan)
+        if not len(self._stamps) or not len(s):
+            self.stats["no_pose"] += len(s)
+            return out, np.zeros(len(s), dtype=bool)
+        t, p, q = self._as_arrays()
+        outside = np.maximum(t[0] - s, s - t[-1])
+        ok = outside <= self.max_extrapolation
+        self.stats["interpolated"] += int((outside <= 0).sum())
+        self.stats["extrapolated"] += int(((outside > 0) & ok).sum())
+        self.stats["no_pose"] += int((~ok).sum())
+        if len(t) == 1:
+            trans, rot = np.repeat(p, len(s), axis=0), Rotation.from_quat(np.repeat(q, len(s), axis=0))
+        else:
+            i = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
+            u = ((s - t[i]) / (t[i + 1] - t[i]))[:, None]
+            trans = p[i] + u * (p[i + 1] - p[i])
+            r0 = Rotation.from_quat(q[i])
+            rot = r0 * Rotation.from_rotvec(u * (r0.inv() * Rotation.from_quat(q[i + 1])).as_rotvec())
+        out[:, :3, :3] = rot.as_matrix()
+        out[:, :3, 3] = trans
+        out[:, 3] = [0.0, 0.0, 0.0, 1.0]
+        out[~ok] = np.nan
+        return out, ok
+
+    def _as_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._arrays is None:
+            self._arrays = (np.array(self._stamps), np.array(self._trans), np.array(self._quat))
+        return self._arrays
+
+    def _prune(self) -> None:
+        cut = bisect.bisect_left(self._stamps, self._stamps[-1] - self.max_age)
+        if cut:
+            del self._stamps[:cut], self._trans[:cut], self._quat[:cut]
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Intrinsics K (3x3), image size, T_ego<-cam and the camera frame id (from CameraInfo)."""
+
+    name: str
+    K: np.ndarray
+    width: int
+    height: int
+    cam_to_ego: np.ndarray
+    frame_id: str = ""
+
+    @property
+    def ego_to_cam(self) -> np.ndarray:
+        """T_cam<-ego."""
+        return invert(self.cam_to_ego)
+
+
+class CameraRegistry:
+    """Latest intrinsics and extrinsics per camera name; a camera is usable once it has both."""
+
+    def __init__(self) -> None:
+        self._intrinsics: dict[str, tuple[np.ndarray, int, int, str]] = {}
+        self._extrinsics: dict[str, np.ndarray] = {}
+
+    def set_intrinsics(self, name: str, K: np.ndarray, width: int, height: int, frame_id: str = "") -> None:
+        """Store K (3x3), image size and the camera's frame id."""
+        self._intrinsics[name] = (np.asarray(K, dtype=np.float64).reshape(3, 3), int(width), int(height),
+                                  _norm(frame_id))
+
+    def set_extrinsics(self, name: str, cam_to_ego: np.ndarray) -> None:
+        """Store T_ego<-cam (4x4)."""
+        self._extrinsics[name] = np.asarray(cam_to_ego, dtype=np.float64).reshape(4, 4)
+
+    def get(self, name: str) -> CameraModel | None:
+        """The camera's model, or None while intrinsics or extrinsics are missing."""
+        if name not in self._intrinsics or name not in self._extrinsics:
+            return None
+        K, w, h, frame = self._intrinsics[name]
+        return CameraModel(name, K, w, h, self._extrinsics[name], frame)
+
+
+def transform_detections(dets: Detections3D, world_from_frame: np.ndarray) -> Detections3D:
+    """Boxes [x y z w l h yaw] and velocities moved by a rigid transform (yaw += its heading)."""
+    m = np.asarray(world_from_frame, dtype=np.float64)
+    r, t = m[:3, :3], m[:3, 3]
+    boxes = dets.boxes.copy()
+    boxes[:, :3] = dets.boxes[:, :3] @ r.T + t
+    boxes[:, 6] = wrap_angle(dets.boxes[:, 6] + np.arctan2(r[1, 0], r[0, 0]))
+    vel = np.column_stack([dets.velocity, np.zeros(len(dets))]) @ r.T
+    return Detections3D(boxes, vel[:, :2], dets.score, dets.label)
+
+
+class TickBuilder:
+    """Builds core Ticks from RawTicks (payloads with `.dets` and `.frame_id`, e.g. msg_adapters Decoded3D/2D).
+
+    Returns None (counted) when a sync tick's detections are in an unknown frame or need a missing pose, and for
+    async ticks without any usable camera. Cameras without calibration or pose are skipped (counted per camera).
+    """
+
+    def __init__(self, poses: PoseBuffer, cameras: CameraRegistry, world_frame: str = "map",
+                 ego_frame: str = "base_link") -> None:
+        self.poses, self.cameras = poses, cameras
+        self.world_frame, self.ego_frame = _norm(world_frame), _norm(ego_frame)
+        self._counts: dict[str, int] = {}
+        self._per_camera: dict[str, dict[str, int]] = {
+            "no_camera_info": {}, "camera_no_pose": {}, "camera_frame_mismatch": {}}
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Counters: sync_built, async_built, no_pose, unknown_frame, empty_async and per-camera dicts
+        no_camera_info, camera_no_pose, camera_frame_mismatch."""
+        out: dict[str, Any] = {k: self._counts.get(k, 0)
+                               for k in ("sync_built", "async_built", "no_pose", "unknown_frame", "empty_async")}
+        out.update({k: dict(v) for k, v in self._per_camera.items()})
+        return out
+
+    def build(self, raw: RawTick, token: str = "") -> Tick | None:
+        """The core Tick for `raw`, or None (counted)."""
+        names = list(raw.cameras)
+        stamps = [raw.cameras[n][0] for n in names]
+        needs_ego_pose = raw.sync and _norm(raw.lidar.frame_id) == self.ego_frame
+        poses, ok = self.poses.at_many(stamps + ([raw.stamp] if needs_ego_pose else []))
+        dets3d = Detections3D.empty()
+        if raw.sync:
+            dets3d = self._world_detections(raw.lidar, poses[-1] if needs_ego_pose else None,
+                                            bool(ok[-1]) if needs_ego_pose else True)
+            if dets3d is None:
+                return None
+        views = tuple(v for v in (self._view(n, stamps[k], raw.cameras[n][1], poses[k], bool(ok[k]))
+                                  for k, n in enumerate(names)) if v is not None)
+        if not raw.sync and not views:
+            self._count("empty_async")
+            return None
+        self._count("sync_built" if raw.sync else "async_built")
+        return Tick(stamp=raw.stamp, sync=raw.sync, dets3d=dets3d, cameras=views, token=token)
+
+    def _world_detections(self, payload: Any, pose: np.ndarray | None, pose_ok: bool) -> Detections3D | None:
+        frame = _norm(payload.frame_id)
+        if frame == self.world_frame:
+            return payload.dets
+        if frame != self.ego_frame:
+            self._count("unknown_frame")
+            return None
+        if not pose_ok:
+            self._count("no_pose")
+            return None
+        return transform_detections(payload.dets, pose)
+
+    def _view(self, name: str, stamp: float, payload: Any, pose: np.ndarray, pose_ok: bool) -> CameraView | None:
+        model = self.cameras.get(name)
+        if model is None:
+            return self._skip("no_camera_info", name)
+        frame = _norm(getattr(payload, "frame_id", ""))
+        if model.frame_id and frame and frame != model.frame_id:
+            return self._skip("camera_frame_mismatch", name)
+        if not pose_ok:
+            return self._skip("camera_no_pose", name)
+        dets: Detections2D = payload.dets
+        return CameraView(name=name, stamp=stamp, K=model.K, world_to_cam=model.ego_to_cam @ invert(pose),
+                          width=model.width, height=model.height, dets=dets)
+
+    def _skip(self, reason: str, name: str) -> None:
+        counts = self._per_camera[reason]
+        counts[name] = counts.get(name, 0) + 1
+        return None
+
+    def _count(self, key: str) -> None:
+        self._counts[key] = self._counts.get(key, 0) + 1
+
+
+def _norm(frame_id: str) -> str:
+    return str(frame_id).lstrip("/")

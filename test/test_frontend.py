@@ -1,0 +1,218 @@
+"""Frontend: pose interpolation, ego->world boxes, per-camera world_to_cam on the real nuScenes rig."""
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pyquaternion import Quaternion
+
+import msg_adapters as ma
+from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D
+from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder, transform_detections
+from fusion_poly_ros.sync import RawTick, TimestampBuffer
+
+RIG = Path("/work/shared/data/nuscenes_camera_rig_sample.json")
+# optical frame (z forward, x right, y down) -> ego (x forward, y left, z up), mounted at (1.5, 0, 1.5)
+CAM2EGO = np.array([[0.0, 0.0, 1.0, 1.5], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.5], [0.0, 0.0, 0.0, 1.0]])
+K = np.array([[1000.0, 0.0, 800.0], [0.0, 1000.0, 450.0], [0.0, 0.0, 1.0]])
+
+
+def pose(yaw=0.0, t=(0.0, 0.0, 0.0)):
+    m = np.eye(4)
+    m[:3, :3] = Quaternion(axis=[0, 0, 1], angle=yaw).rotation_matrix
+    m[:3, 3] = t
+    return m
+
+
+def rotz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def dets3d(boxes, vel, frame="base_link", stamp=0.0):
+    d = Detections3D(np.array(boxes, float), np.array(vel, float), np.full(len(boxes), 0.9),
+                     np.full(len(boxes), CLASS_INDEX["car"]))
+    return ma.Decoded3D(d, stamp, frame)
+
+
+def dets2d(frame, stamp):
+    return ma.Decoded2D(Detections2D([[1.0, 2.0, 30.0, 40.0]], [0.8], [CLASS_INDEX["car"]]), stamp, frame)
+
+
+# ------------------------------------------------------------------------------------------- PoseBuffer
+def test_pose_interpolation_and_extrapolation_hand_computed():
+    buf = PoseBuffer(max_extrapolation=0.1)
+    buf.add(1.0, pose(np.pi / 2, (2.0, 0.0, 0.0)))      # out of order on purpose
+    buf.add(0.0, pose())
+    mid = buf.at(0.5)
+    np.testing.assert_allclose(mid[:3, 3], [1.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(mid[:3, :3], rotz(np.pi / 4), atol=1e-12)
+    after = buf.at(1.05)
+    np.testing.assert_allclose(after[:3, 3], [2.1, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(after[:3, :3], rotz(np.pi / 2 * 1.05), atol=1e-12)
+    before = buf.at(-0.1)
+    np.testing.assert_allclose(before[:3, 3], [-0.2, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(before[:3, :3], rotz(-np.pi / 2 * 0.1), atol=1e-12)
+    assert buf.at(1.2) is None
+    assert (buf.stats["interpolated"], buf.stats["extrapolated"], buf.stats["no_pose"]) == (1, 2, 1)
+
+
+def test_pose_slerp_about_a_tilted_axis_and_vectorised_query():
+    buf = PoseBuffer()
+    q1 = Quaternion(axis=[1, 1, 0], angle=1.2)
+    m1 = q1.transformation_matrix
+    buf.add(10.0, np.eye(4))
+    buf.add(12.0, m1)
+    poses, ok = buf.at_many([10.5, 11.0, 20.0, 12.0])
+    assert ok.tolist() == [True, True, False, True]
+    np.testing.assert_allclose(poses[0][:3, :3], Quaternion(axis=[1, 1, 0], angle=0.3).rotation_matrix, atol=1e-12)
+    np.testing.assert_allclose(poses[1][:3, :3], Quaternion(axis=[1, 1, 0], angle=0.6).rotation_matrix, atol=1e-12)
+    np.testing.assert_allclose(poses[3], m1, atol=1e-12)
+    assert np.isnan(poses[2]).all()
+    np.testing.assert_allclose(buf.at(11.0), poses[1], atol=1e-15)
+
+
+def test_single_pose_is_held_within_extrapolation_and_jump_back_clears():
+    buf = PoseBuffer(max_extrapolation=0.1, max_age=5.0)
+    buf.add(100.0, pose(0.3, (1, 2, 3)))
+    np.testing.assert_allclose(buf.at(100.08), pose(0.3, (1, 2, 3)), atol=1e-12)
+    assert buf.at(100.2) is None
+    buf.add(10.0, pose())                                   # looped input: older than newest - max_age
+    assert len(buf) == 1 and buf.stats["jumps"] == 1
+    assert buf.at(100.0) is None
+    assert not buf.add(11.0, np.full((4, 4), np.nan)) and buf.stats["rejected"] == 1
+
+
+# ---------------------------------------------------------------------------------------- ego -> world
+def test_transform_detections_hand_computed():
+    d = Detections3D([[1.0, 0.0, 0.5, 2.0, 4.0, 1.5, 0.2], [0.0, -2.0, 0.0, 1.0, 1.0, 1.0, 3.0]],
+                     [[1.0, 0.0], [0.0, 2.0]], [0.5, 0.6], [2, 4])
+    w = transform_detections(d, pose(np.pi / 2, (10.0, 5.0, 0.0)))
+    np.testing.assert_allclose(w.boxes[0], [10.0, 6.0, 0.5, 2.0, 4.0, 1.5, 0.2 + np.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(w.boxes[1], [12.0, 5.0, 0.0, 1.0, 1.0, 1.0, 3.0 + np.pi / 2 - 2 * np.pi], atol=1e-12)
+    np.testing.assert_allclose(w.velocity, [[0.0, 1.0], [-2.0, 0.0]], atol=1e-12)
+    np.testing.assert_array_equal(w.score, d.score)
+    np.testing.assert_array_equal(w.label, d.label)
+
+
+def builder_with_camera(poses, frame="CAM_FRONT"):
+    cams = CameraRegistry()
+    cams.set_intrinsics("CAM_FRONT", K, 1600, 900, frame)
+    cams.set_extrinsics("CAM_FRONT", CAM2EGO)
+    return TickBuilder(poses, cams, world_frame="map", ego_frame="base_link")
+
+
+def test_sync_tick_moves_ego_detections_to_world_and_uses_each_camera_stamp():
+    poses = PoseBuffer()
+    poses.add(0.0, pose(0.0, (0.0, 0.0, 0.0)))
+    poses.add(1.0, pose(0.0, (10.0, 0.0, 0.0)))            # 10 m/s along world x
+    builder = builder_with_camera(poses)
+    raw = RawTick(stamp=0.5, sync=True, lidar=dets3d([[2.0, 1.0, 0.0, 2, 4, 1.5, 0.0]], [[1.0, 0.0]]),
+                  cameras={"CAM_FRONT": (0.54, dets2d("CAM_FRONT", 0.54))})
+    tick = builder.build(raw, token="tok")
+    assert tick.sync and tick.stamp == 0.5 and tick.token == "tok"
+    np.testing.assert_allclose(tick.dets3d.boxes[0, :3], [7.0, 1.0, 0.0], atol=1e-12)     # pose at 0.5
+    (view,) = tick.cameras
+    assert (view.name, view.stamp, view.width, view.height) == ("CAM_FRONT", 0.54, 1600, 900)
+    # world point (20, 0, 1): ego at x = 5.4 at the camera stamp -> ego (14.6, 0, 1) -> camera (0, 0.5, 13.1)
+    p_cam = view.world_to_cam @ [20.0, 0.0, 1.0, 1.0]
+    np.testing.assert_allclose(p_cam[:3], [0.0, 0.5, 13.1], atol=1e-12)
+    np.testing.assert_array_equal(view.dets.boxes, [[1.0, 2.0, 30.0, 40.0]])
+
+
+def test_world_frame_detections_pass_through():
+    builder = builder_with_camera(PoseBuffer())
+    d = dets3d([[100.0, 50.0, 1.0, 2, 4, 1.5, 0.7]], [[0.5, 0.5]], frame="/map")
+    tick = builder.build(RawTick(stamp=3.0, sync=True, lidar=d, cameras={}))
+    np.testing.assert_array_equal(tick.dets3d.boxes, d.dets.boxes)
+    assert tick.cameras == ()
+
+
+def test_unusable_ticks_and_cameras_are_counted():
+    poses = PoseBuffer()
+    poses.add(0.0, np.eye(4))
+    builder = builder_with_camera(poses)
+    assert builder.build(RawTick(stamp=0.0, sync=True, lidar=dets3d([], np.zeros((0, 2)), frame="odom"))) is None
+    assert builder.build(RawTick(stamp=5.0, sync=True, lidar=dets3d([], np.zeros((0, 2))))) is None
+    tick = builder.build(RawTick(stamp=0.0, sync=True, lidar=dets3d([], np.zeros((0, 2))), cameras={
+        "CAM_FRONT": (0.01, dets2d("CAM_FRONT", 0.01)), "CAM_BACK": (0.02, dets2d("CAM_BACK", 0.02))}))
+    assert [v.name for v in tick.cameras] == ["CAM_FRONT"]
+    assert builder.build(RawTick(stamp=0.3, sync=False, cameras={
+        "CAM_FRONT": (0.3, dets2d("CAM_FRONT", 0.3))})) is None                       # no pose at 0.3
+    assert builder.build(RawTick(stamp=0.0, sync=False, cameras={
+        "CAM_FRONT": (0.0, dets2d("cam_front_optical", 0.0))})) is None               # frame mismatch
+    s = builder.stats
+    assert (s["unknown_frame"], s["no_pose"], s["empty_async"], s["sync_built"]) == (1, 1, 2, 1)
+    assert s["no_camera_info"] == {"CAM_BACK": 1}
+    assert s["camera_no_pose"] == {"CAM_FRONT": 1}
+    assert s["camera_frame_mismatch"] == {"CAM_FRONT": 1}
+
+
+# --------------------------------------------------------------------------------- real nuScenes rig
+def nusc_matrix(rotation_wxyz, translation):
+    m = Quaternion(rotation_wxyz).transformation_matrix
+    m[:3, 3] = translation
+    return m
+
+
+def test_world_to_cam_projects_world_points_like_the_nuscenes_rig():
+    data = json.loads(RIG.read_text())
+    images = {img["id"]: img for img in data["images"]}
+    cams, poses = CameraRegistry(), PoseBuffer()
+    stamps = {}
+    for img in images.values():
+        name = re.search(r"__(CAM_[A-Z_]+)__", img["file_name"]).group(1)
+        stamps[img["id"]] = (name, int(re.search(r"__(\d+)\.jpg", img["file_name"]).group(1)) * 1e-6)
+        cams.set_intrinsics(name, img["cam_intrinsic"], img["width"], img["height"], name)
+        cams.set_extrinsics(name, nusc_matrix(img["cam2ego_rotation"], img["cam2ego_translation"]))
+        poses.add(stamps[img["id"]][1], nusc_matrix(img["ego2global_rotation"], img["ego2global_translation"]))
+    lidar_stamp = min(s for _, s in stamps.values()) + 0.02
+    raw = RawTick(stamp=lidar_stamp, sync=True, lidar=dets3d([], np.zeros((0, 2)), frame="map"),
+                  cameras={name: (s, dets2d(name, s)) for name, s in stamps.values()})
+    tick = TickBuilder(poses, cams).build(raw)
+    views = {v.name: v for v in tick.cameras}
+    assert len(views) == 6
+    for ann in data["annotations"]:
+        img = images[ann["image_id"]]
+        name, stamp = stamps[ann["image_id"]]
+        view = views[name]
+        assert view.stamp == stamp
+        # independent chain: camera point -> ego (cam2ego) -> world (ego2global at that camera's stamp)
+        p_cam = np.append(ann["bbox_cam3d"][:3], 1.0)
+        p_world = nusc_matrix(img["ego2global_rotation"], img["ego2global_translation"]) @ \
+            nusc_matrix(img["cam2ego_rotation"], img["cam2ego_translation"]) @ p_cam
+        back = view.world_to_cam @ p_world
+        np.testing.assert_allclose(back[:3], p_cam[:3], atol=1e-6)
+        uvw = view.K @ back[:3]
+        np.testing.assert_allclose(uvw[:2] / uvw[2], ann["center2d"][:2], atol=1e-4)
+        assert back[2] == pytest.approx(ann["center2d"][2], abs=1e-6)
+
+
+# ------------------------------------------------------------------------------ adapters -> buffer -> tick
+def test_messages_to_ticks_end_to_end():
+    types = ma.get_msg_types("rosbags")
+    poses, cams = PoseBuffer(), CameraRegistry()
+    for t in (0.0, 1.0):
+        p = ma.decode_odometry(ma.encode_odometry(t, pose(0.0, (10.0 * t, 0.0, 0.0)), "map", "base_link",
+                                                  types=types))
+        poses.add(p.stamp, p.matrix)
+    calib = ma.decode_camera_info(ma.encode_camera_info(K, 1600, 900, "CAM_FRONT", types=types))
+    cams.set_intrinsics("CAM_FRONT", calib.K, calib.width, calib.height, calib.frame_id)
+    cams.set_extrinsics("CAM_FRONT", ma.decode_extrinsics(
+        ma.encode_extrinsics(CAM2EGO, "base_link", "CAM_FRONT", types=types)).matrix)
+    buffer, builder = TimestampBuffer(["CAM_FRONT"]), TickBuilder(poses, cams)
+    box = Detections3D([[2.0, 0.0, 0.0, 2.0, 4.0, 1.5, 0.0]], [[0.0, 0.0]], [0.9], [CLASS_INDEX["car"]])
+    img = Detections2D([[700.0, 400.0, 900.0, 500.0]], [0.7], [CLASS_INDEX["car"]])
+    feed = [("lidar", ma.encode_detections3d(box, 0.5, "base_link", types=types), ma.decode_detections3d),
+            ("CAM_FRONT", ma.encode_detections2d(img, 0.52, "CAM_FRONT", types=types), ma.decode_detections2d),
+            ("CAM_FRONT", ma.encode_detections2d(img, 0.75, "CAM_FRONT", types=types), ma.decode_detections2d)]
+    ticks = []
+    for arrival, (source, msg, decode) in zip((0.6, 0.6, 0.8), feed):
+        decoded = decode(types.deserialize(types.serialize(msg), "sensor_msgs/msg/PointCloud2"))
+        buffer.push(source, decoded.stamp, decoded, arrival)
+        ticks += [builder.build(raw) for raw in buffer.poll(arrival)]
+    ticks += [builder.build(raw) for raw in buffer.flush()]
+    assert [(t.stamp, t.sync, len(t.cameras)) for t in ticks] == [(0.5, True, 1), (0.75, False, 1)]
+    np.testing.assert_allclose(ticks[0].dets3d.boxes[0, :3], [7.0, 0.0, 0.0], atol=1e-5)
+    assert ticks[1].cameras[0].stamp == 0.75 and len(ticks[1].dets3d) == 0

@@ -24,7 +24,9 @@ Drops (all counted in `stats`): unknown source, non-finite stamp, exact duplicat
 late (a LiDAR stamp <= the last finalised tick, a camera stamp <= the last finalised async tick or <= a
 finalised sync stamp + tolerance). A LiDAR stamp more than `reset_jump` behind the latest LiDAR stamp seen
 (a looped bag) first emits everything pending (forced), then clears the buffer; the next emitted tick has
-`reset_before=True`. Stamps are strictly increasing between resets. Same pushes and polls -> same ticks.
+`reset_before=True`. Camera messages of the new timeline that arrive before that LiDAR message are dropped
+(counted as late or duplicate). Stamps are strictly increasing between resets. Same pushes and polls -> same
+ticks.
 """
 from __future__ import annotations
 
@@ -108,10 +110,10 @@ class TimestampBuffer:
         stamp = float(stamp)
         if not math.isfinite(stamp):
             return self._drop("bad_stamp")
-        if stamp in self._seen[source][1]:
-            return self._drop("duplicate")
         if source == LIDAR and stamp < self._watermark[LIDAR] - self.reset_jump:
             self._reset()
+        if stamp in self._seen[source][1]:
+            return self._drop("duplicate")
         if stamp <= (self._lidar_closed if source == LIDAR else self._camera_closed):
             self._late[source] += 1
             return self._drop("late")

@@ -92,11 +92,6 @@ class RosbagsTypes(MsgTypes):
     def get(self, name: str) -> type:
         return self.store.types[name]
 
-    def register_msg(self, text: str, name: str) -> None:
-        """Register one more type from its .msg definition text."""
-        from rosbags.typesys import get_types_from_msg
-        self.store.register(get_types_from_msg(text, name))
-
     def new(self, name: str, /, **fields: Any) -> Any:
         factory = self._factories.get(name) or self._make_factory(name)
         values = factory()

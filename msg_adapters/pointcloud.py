@@ -93,7 +93,7 @@ def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2")
         big = bool(msg.is_bigendian)
         data = _as_bytes(msg.data, what)
         stamp, frame_id = from_time(msg.header.stamp), str(msg.header.frame_id)
-    except AttributeError as exc:
+    except (AttributeError, TypeError) as exc:
         raise DecodeError(f"{what}: not a PointCloud2-like message ({exc})") from exc
     n = height * width
     if n and step == 0:

@@ -136,6 +136,22 @@ def test_time_jump_back_resets_and_flags_next_tick():
     assert buf.stats["resets"] == 1 and buf.stats["late"] == 0
 
 
+def test_looped_bag_replays_the_same_ticks_after_a_reset():
+    once = with_latency(scene(4), lambda s: 0.01)                 # 1.5 s of data, replayed once more
+    loop_start = max(a for a, _, _, _ in once) + 1.0
+    twice = once + [(a + loop_start, s, t, p) for a, s, t, p in once]
+    buf = TimestampBuffer(CAMS)
+    ticks = run(buf, twice)
+    first, second = summary(ticks[:7]), summary(ticks[7:])
+    assert first == expected_scene_ticks(4)
+    assert second[0][4] is True and buf.stats["resets"] == 1
+    assert [t[:3] for t in second] == [t[:3] for t in first]
+    # keyframe images that arrive before the looped LiDAR message (offset <= 0 here) are dropped, counted
+    assert dict(second[0][3]).keys() == {c for c, o in zip(CAMS, KEY_OFFSETS) if o > 0}
+    assert buf.stats["duplicate"] + buf.stats["late"] == 3
+    assert second[1:] == first[1:]
+
+
 def test_async_grouping_window_and_repeated_camera():
     buf = TimestampBuffer(["A", "B", "C"], async_window=0.06)
     for src, stamp in [("A", 1.00), ("B", 1.05), ("C", 1.20), ("A", 1.21), ("B", 1.26), ("A", 1.30)]:

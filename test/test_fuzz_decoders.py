@@ -9,7 +9,7 @@ from msg_adapters.tracks import TRACK_COLUMNS
 
 TYPES = ma.get_msg_types("rosbags")
 DECODERS = {"3d": (ma.decode_detections3d, DET3D_COLUMNS), "2d": (ma.decode_detections2d, DET2D_COLUMNS),
-            "tracks": (lambda m: ma.decode_tracks(m), TRACK_COLUMNS)}
+            "tracks": (ma.decode_tracks, TRACK_COLUMNS)}
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -23,7 +23,7 @@ def point_field(name, offset, datatype, count):
     return TYPES.new("sensor_msgs/msg/PointField", name=name, offset=offset, datatype=datatype, count=count)
 
 
-def valid_structure(columns, width, height, pad, big):
+def valid_structure(columns, width, height, pad):
     fields, step = pc.layout(columns)
     row_step = step * width + pad
     return [point_field(n, o, d, 1) for n, o, d in fields], step, row_step, row_step * height
@@ -51,7 +51,7 @@ def structurally_valid_clouds(draw):
     kind = draw(st.sampled_from(sorted(DECODERS)))
     width, height = draw(st.integers(0, 8)), draw(st.integers(0, 3))
     pad, big = draw(st.sampled_from([0, 0, 4])), draw(st.booleans())
-    fields, step, row_step, length = valid_structure(DECODERS[kind][1], width, height, pad, big)
+    fields, step, row_step, length = valid_structure(DECODERS[kind][1], width, height, pad)
     extra = draw(st.booleans())
     if extra:       # an unrelated field with a bogus datatype must be ignored
         fields.append(point_field("intensity", 0, 99, 1))

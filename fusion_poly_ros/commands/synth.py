@@ -1,0 +1,25 @@
+"""`fusion-poly synth`: write a synthetic nuScenes-format dataset with noisy 3D and 2D detections."""
+from __future__ import annotations
+
+import argparse
+
+NAME = "synth"
+HELP = ("Write a synthetic nuScenes v1.0-trainval dataset (val scene names) with noisy 3D detections "
+        "(detections_3d.json) and 4 Hz 2D detections (detections_2d.json).")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, help="output dataroot (created if missing)")
+    parser.add_argument("--scenes", type=int, default=3, help="number of scenes, at most 150 (default: 3)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed; a seed reproduces the files exactly")
+
+
+def run(args: argparse.Namespace) -> int:
+    from fusion_poly_ros.nuscenes.synth import DETECTIONS_2D, DETECTIONS_3D, VERSION, generate
+
+    summary = generate(args.out, scenes=args.scenes, seed=args.seed, progress=True)
+    print(f"wrote {len(summary.scenes)} scenes ({summary.samples} samples, {summary.annotations} annotations) "
+          f"as {VERSION} under {summary.out}")
+    print(f"  {summary.out / DETECTIONS_3D}: {summary.boxes_3d} boxes")
+    print(f"  {summary.out / DETECTIONS_2D}: {summary.frames_2d} camera images, {summary.boxes_2d} boxes")
+    return 0

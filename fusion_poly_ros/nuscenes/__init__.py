@@ -1,0 +1,1 @@
+"""nuScenes input/output: table reader, detection/tracking file formats, synthetic dataset generator."""

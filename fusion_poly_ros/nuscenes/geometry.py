@@ -1,0 +1,59 @@
+"""Quaternion and rigid-transform helpers for nuScenes records (quaternions are w, x, y, z)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def quaternion_matrix(q) -> np.ndarray:
+    """(..., 3, 3) rotation matrices of (..., 4) quaternions (normalised first)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def yaw_quaternion(yaw) -> np.ndarray:
+    """(..., 4) quaternions of rotations by `yaw` about +z."""
+    half = 0.5 * np.asarray(yaw, dtype=np.float64)
+    zero = np.zeros_like(half)
+    return np.stack([np.cos(half), zero, zero, np.sin(half)], axis=-1)
+
+
+def quaternion_yaw(q) -> np.ndarray:
+    """Yaw of (N, 4) box quaternions as the official code derives it (reference §0.3).
+
+    The quaternion is negated when its rotation axis points below the xy plane; the yaw is then its
+    rotation angle 2·atan2(|v|, w) wrapped to (-pi, pi]. For pure-yaw quaternions this is the heading.
+    """
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    q = np.where(q[:, 3:4] < 0, -q, q)
+    angle = 2.0 * np.arctan2(np.linalg.norm(q[:, 1:], axis=1), q[:, 0])
+    wrapped = np.mod(angle + np.pi, 2 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def pose_matrix(translation, rotation) -> np.ndarray:
+    """4x4 child->parent transform of a nuScenes (translation, rotation wxyz) record."""
+    T = np.eye(4)
+    T[:3, :3] = quaternion_matrix(rotation)
+    T[:3, 3] = np.asarray(translation, dtype=np.float64)
+    return T
+
+
+def invert_rigid(T: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform: [R^T, -R^T t]."""
+    inv = np.eye(4)
+    inv[:3, :3] = T[:3, :3].T
+    inv[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return inv

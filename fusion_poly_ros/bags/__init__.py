@@ -1,0 +1,1 @@
+"""nuScenes <-> MCAP bags: conversion, replay through the node's buffer and the core, devkit evaluation, ablation."""

@@ -1,0 +1,131 @@
+"""nuScenes tracking evaluation with the official devkit (TrackingEval, config tracking_nips_2019)."""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from fusion_poly_ros.core.types import CLASSES
+from fusion_poly_ros.errors import UserError
+
+EVAL_CONFIG = "tracking_nips_2019"
+METRICS = ("amota", "amotp", "mota", "ids", "fp", "fn")
+COUNT_METRICS = ("ids", "fp", "fn")
+SUMMARY_JSON = "metrics_summary.json"
+DETAILS_JSON = "metrics_details.json"
+CHART_PNG = "metrics_per_class.png"
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Overall and per-class metrics (AMOTA, AMOTP, MOTA as fractions; IDS, FP, FN as counts)."""
+
+    overall: dict[str, float]
+    per_class: dict[str, dict[str, float]]   # class -> metric -> value (NaN: class absent from GT)
+    summary: dict                            # the devkit's serialised TrackingMetrics
+    out_dir: Path | None
+
+
+def _devkit():
+    try:
+        from nuscenes.eval.common.config import config_factory
+        from nuscenes.eval.tracking.evaluate import TrackingEval
+    except ImportError as exc:
+        raise UserError("evaluation needs the nuScenes devkit (the 'eval' extra): "
+                        f"pip install -e '.[eval]' ({exc})") from exc
+    return config_factory, TrackingEval
+
+
+def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str,
+             out_dir: str | Path | None = None, verbose: bool = False) -> EvalResult:
+    """Run the devkit's TrackingEval on a submission; write metrics JSONs and a per-class chart to `out_dir`."""
+    config_factory, TrackingEval = _devkit()
+    results = Path(results)
+    if not results.is_file():
+        raise UserError(f"{results}: results file not found")
+    out = Path(out_dir) if out_dir is not None else results.with_name(results.stem + "_eval")
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = config_factory(EVAL_CONFIG)
+    quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
+    try:
+        with quiet, warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            ev = TrackingEval(cfg, str(results), split, str(out), version, str(dataroot), verbose=verbose)
+            metrics, details = ev.evaluate()
+    except AssertionError as exc:
+        raise UserError(f"the devkit rejected {results} for {version}/{split}: {exc or 'assertion failed'}"
+                        ) from exc
+    summary = metrics.serialize()
+    summary["meta"] = dict(ev.meta)
+    (out / SUMMARY_JSON).write_text(json.dumps(summary, indent=2, sort_keys=True))
+    (out / DETAILS_JSON).write_text(json.dumps(details.serialize(), indent=2, sort_keys=True))
+    result = _result(summary, out)
+    plot_per_class(result, out / CHART_PNG)
+    return result
+
+
+def _result(summary: Mapping[str, Any], out: Path | None) -> EvalResult:
+    labels = summary["label_metrics"]
+    per_class = {c: {m: float(labels[m].get(c, math.nan)) for m in METRICS} for c in CLASSES}
+    overall = {m: float(summary[m]) for m in METRICS}
+    return EvalResult(overall, per_class, dict(summary), out)
+
+
+def load_result(out_dir: str | Path) -> EvalResult:
+    """An EvalResult from a metrics_summary.json written earlier."""
+    path = Path(out_dir) / SUMMARY_JSON
+    try:
+        return _result(json.loads(path.read_text()), Path(out_dir))
+    except (OSError, ValueError, KeyError) as exc:
+        raise UserError(f"{path}: not a readable metrics summary ({exc})") from exc
+
+
+def format_table(result: EvalResult) -> str:
+    """Per-class and overall metrics as a fixed-width text table."""
+    head = f"{'class':<11}" + "".join(f"{m.upper():>8}" for m in METRICS)
+    rows = [head, "-" * len(head)]
+    for name, values in list(result.per_class.items()) + [("overall", result.overall)]:
+        rows.append(f"{name:<11}" + "".join(_cell(m, values[m]) for m in METRICS))
+    return "\n".join(rows)
+
+
+def _cell(metric: str, value: float) -> str:
+    if math.isnan(value):
+        return f"{'-':>8}"
+    if metric in COUNT_METRICS:
+        return f"{int(value):>8d}"
+    return f"{value:>8.3f}"
+
+
+def plot_per_class(result: EvalResult, path: str | Path) -> None:
+    """PNG: AMOTA / MOTA / AMOTP bars per class, and IDS / FP / FN bars per class (matplotlib Agg)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    names = list(result.per_class)
+    x = np.arange(len(names))
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for k, metric in enumerate(("amota", "mota", "amotp")):
+        values = [result.per_class[c][metric] for c in names]
+        top.bar(x + (k - 1) * 0.27, np.nan_to_num(values), 0.27, label=metric.upper())
+    top.set_ylabel("fraction (AMOTP in m)")
+    top.set_title(f"nuScenes tracking: AMOTA {result.overall['amota']:.3f}, MOTA {result.overall['mota']:.3f}")
+    top.legend(ncol=3)
+    top.grid(axis="y", alpha=0.3)
+    for k, metric in enumerate(COUNT_METRICS):
+        values = [result.per_class[c][metric] for c in names]
+        bottom.bar(x + (k - 1) * 0.27, np.nan_to_num(values), 0.27, label=metric.upper())
+    bottom.set_ylabel("count")
+    bottom.legend(ncol=3)
+    bottom.grid(axis="y", alpha=0.3)
+    bottom.set_xticks(x, names, rotation=20)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

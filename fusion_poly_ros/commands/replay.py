@@ -1,0 +1,28 @@
+"""`fusion-poly replay`: bags -> timestamp buffer -> tick builder -> core -> nuScenes tracking submission."""
+from __future__ import annotations
+
+import argparse
+
+NAME = "replay"
+HELP = "replay bags through the node's buffer and the core; write a nuScenes tracking submission"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bags", nargs="+", metavar="BAG_OR_DIR",
+                        help="rosbag2 directories, .mcap files, or directories of them (one scene per bag)")
+    parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
+    parser.add_argument("--out", required=True, help="output tracking submission JSON")
+    parser.add_argument("--out-bag", default=None, help="also write ~/tracks and ~/markers of every tick to this MCAP")
+    parser.add_argument("--jobs", type=int, default=1, help="scenes replayed in parallel (processes)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from fusion_poly_ros.bags.replay import format_summary, replay_bags, tracker_config
+    config = tracker_config(args.config)
+    t0 = time.perf_counter()
+    result = replay_bags(args.bags, config, out=args.out, out_bag=args.out_bag, jobs=args.jobs, progress=True)
+    print(format_summary(result, time.perf_counter() - t0))
+    print(f"replay: wrote {args.out}" + (f" and {args.out_bag}" if args.out_bag else ""))
+    return 0

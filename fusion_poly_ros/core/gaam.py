@@ -136,12 +136,13 @@ def _solve_lm(prob: _Problem, k: int, d: int, max_nfev: int, step: float = 1e-4)
 
 
 def _accept(prob: _Problem, refined: np.ndarray, settings: GaamSettings) -> np.ndarray:
-    """A refinement must be finite, not lower the 2D IoU, and stay within the shift and size bounds."""
+    """A refinement must be finite, overlap its 2D box without lowering the IoU, and stay within the bounds."""
     b0 = prob.b0
     ok = np.isfinite(refined).all(1)
     ok &= np.linalg.norm(refined[:, :3] - b0[:, :3], axis=1) <= settings.max_shift
     rel = np.abs(refined[:, 3:6] / b0[:, 3:6] - 1.0).max(axis=1)
     ok &= rel <= settings.max_rel_size_change
     safe = np.where(ok[:, None], refined, b0)
-    ok &= prob.iou2d(safe) >= prob.iou2d(b0) - 1e-12
+    iou = prob.iou2d(safe)
+    ok &= (iou > 0) & (iou >= prob.iou2d(b0) - 1e-12)     # an invalid or disjoint projection is no evidence
     return ok

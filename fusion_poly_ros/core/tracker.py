@@ -79,6 +79,9 @@ class FusionPolyTracker:
     # ----------------------------------------------------------------- public step
     def step(self, tick: Tick) -> Tracks:
         """Advance to `tick` and return the tracks reported at it."""
+        if not np.isfinite(tick.stamp):               # would otherwise become last_stamp and block every tick
+            self.stats["tick_bad_stamp"] += 1
+            return self.last_output
         if self.last_stamp is not None and not tick.stamp > self.last_stamp:
             self.stats["tick_not_after_previous"] += 1
             return self.last_output
@@ -100,7 +103,8 @@ class FusionPolyTracker:
     def _clean_cameras(self, cameras: tuple[CameraView, ...]) -> tuple[CameraView, ...]:
         out = []
         for cam in cameras:
-            if not (np.isfinite(cam.K).all() and np.isfinite(cam.world_to_cam).all()) or cam.width <= 0:
+            finite = np.isfinite(cam.K).all() and np.isfinite(cam.world_to_cam).all() and np.isfinite(cam.stamp)
+            if not finite or cam.width <= 0 or cam.height <= 0:
                 self.stats["camera_bad_calibration"] += 1
                 continue
             dets = validate_2d(cam.dets, self.stats)

@@ -23,9 +23,9 @@ gaam:
   max_shift: 2.0           # m; a refinement moving the centre further is rejected and counted
   max_rel_size_change: 0.3 # full state: a size changing by more than this fraction is rejected
   solver: lm               # lm: our batched Levenberg-Marquardt | trf: scipy least_squares (slow)
-  prior_sigma_position: 0.5  # m; Gaussian prior keeping the box near its LiDAR estimate
-  prior_sigma_size: 0.1    # relative to the LiDAR size
-  prior_sigma_yaw: 0.2     # rad
+  prior_sigma_position: 2.0  # m; Gaussian prior keeping the box near its LiDAR estimate (1 - IoU2D has unit scale)
+  prior_sigma_size: 0.2    # relative to the LiDAR size
+  prior_sigma_yaw: 0.3     # rad
 
 association:
   center_gate: 3.0         # m, centre-distance (voxel) gate of stages 1 and 2

@@ -34,11 +34,12 @@ from .tables import LIDAR, split_scene_names
 VERSION = "v1.0-trainval"
 DETECTIONS_3D = "detections_3d.json"
 DETECTIONS_2D = "detections_2d.json"
-KEYFRAMES = 40
+KEYFRAMES = (39, 41)        # keyframes per scene: inclusive range
 ANNOTATION_RANGE = 60.0     # m from the LiDAR: objects are annotated while within it
 CAMERA_RANGE = 90.0         # m: farther objects get no 2D detection
 START_US = 1_533_151_600_000_000
 SCENE_SPACING_US = 1_800_000_000
+SYNTH_VEHICLE = "synth"     # log.vehicle of every generated log (marks a directory as ours)
 
 ATTRIBUTES = ("vehicle.moving", "vehicle.stopped", "vehicle.parked", "cycle.with_rider", "cycle.without_rider",
               "pedestrian.sitting_lying_down", "pedestrian.standing", "pedestrian.moving")
@@ -83,6 +84,7 @@ def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = F
     if not 1 <= scenes <= len(names):
         raise UserError(f"--scenes must be between 1 and {len(names)} (the number of val scenes), got {scenes}")
     out = Path(out)
+    _check_target(out)
     tables = _Tables(seed)
     _static_tables(tables)
     for i in tqdm(range(scenes), desc="synth scenes", disable=not progress, file=sys.stderr):
@@ -97,6 +99,21 @@ def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = F
     return SynthSummary(out, tuple(names[:scenes]), len(tables.rows["sample"]), len(tables.rows["sample_annotation"]),
                         sum(map(len, tables.results_3d.values())), len(tables.frames_2d),
                         sum(len(f.dets) for f in tables.frames_2d))
+
+
+def _check_target(out: Path) -> None:
+    """Refuse to write over anything but an earlier synthetic dataset."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: exists and is not a directory")
+    logs = out / VERSION / "log.json"
+    if (out / VERSION).exists():
+        try:
+            ours = all(log.get("vehicle") == SYNTH_VEHICLE for log in json.loads(logs.read_text(encoding="utf-8")))
+        except (OSError, ValueError, AttributeError):
+            ours = False
+        if not ours:
+            raise UserError(f"{out / VERSION}: holds tables that this generator did not write; refusing to "
+                            "overwrite them (choose another --out)")
 
 
 def _static_tables(t: _Tables) -> None:
@@ -147,20 +164,21 @@ class _SceneCtx:
 def _scene(t: _Tables, i: int, name: str) -> None:
     rng = np.random.default_rng([t.seed, i])
     start = START_US + i * SCENE_SPACING_US
-    times = sensor_times(rng, start, KEYFRAMES)
+    keyframes = int(rng.integers(KEYFRAMES[0], KEYFRAMES[1] + 1))
+    times = sensor_times(rng, start, keyframes)
     t0 = start - 100_000
     duration = (max(int(c.stamps[-1]) for c in times.cameras.values()) - t0) * 1e-6 + 0.1
     world = make_world(rng, duration, rng.uniform(300.0, 1800.0, 2), rng.uniform(-np.pi, np.pi))
-    log = t.add("log", token=t.token("log", i), logfile=f"synth-{t.seed}-{i:04d}", vehicle="synth",
+    log = t.add("log", token=t.token("log", i), logfile=f"synth-{t.seed}-{i:04d}", vehicle=SYNTH_VEHICLE,
                 date_captured="2018-08-01", location="boston-seaport")
     calib = {ch: _calibrated_sensor(t, i, ch) for ch in (LIDAR,) + CAMERAS}
-    samples = tuple(t.token("sample", i, k) for k in range(KEYFRAMES))
+    samples = tuple(t.token("sample", i, k) for k in range(keyframes))
     ctx = _SceneCtx(i, f"synth-{t.seed}-{i:04d}", t0, times, world, samples, calib)
-    t.add("scene", token=t.token("scene", i), log_token=log, nbr_samples=KEYFRAMES, first_sample_token=samples[0],
+    t.add("scene", token=t.token("scene", i), log_token=log, nbr_samples=keyframes, first_sample_token=samples[0],
           last_sample_token=samples[-1], name=name, description="synthetic scene: drive, turn, stop")
     for k, tok in enumerate(samples):
         t.add("sample", token=tok, timestamp=int(times.lidar[k]), prev=samples[k - 1] if k else "",
-              next=samples[k + 1] if k + 1 < KEYFRAMES else "", scene_token=t.token("scene", i))
+              next=samples[k + 1] if k + 1 < keyframes else "", scene_token=t.token("scene", i))
     _lidar_data(t, ctx)
     cam_tokens = {cam: _camera_data(t, ctx, cam) for cam in CAMERAS}
     annotated = _annotations(t, ctx, rng)
@@ -198,8 +216,8 @@ def _sample_data(t: _Tables, ctx: _SceneCtx, channel: str, tokens: list[str], st
 
 
 def _lidar_data(t: _Tables, ctx: _SceneCtx) -> None:
-    tokens = [t.token("sd", ctx.index, LIDAR, k) for k in range(KEYFRAMES)]
-    _sample_data(t, ctx, LIDAR, tokens, ctx.times.lidar, [True] * KEYFRAMES, ctx.sample_tokens)
+    tokens = [t.token("sd", ctx.index, LIDAR, k) for k in range(len(ctx.sample_tokens))]
+    _sample_data(t, ctx, LIDAR, tokens, ctx.times.lidar, [True] * len(tokens), ctx.sample_tokens)
 
 
 def _camera_data(t: _Tables, ctx: _SceneCtx, cam: str) -> list[str]:
@@ -316,40 +334,47 @@ def _detections_3d(t: _Tables, ctx: _SceneCtx, rng: np.random.Generator, ann: _A
 
 def _detections_2d(t: _Tables, ctx: _SceneCtx, rng: np.random.Generator, ann: _Annotated,
                    cam_tokens: dict[str, list[str]]) -> None:
-    """The 4 Hz stream: per keyframe k >= 1 the mid images (key `<token k>_mid`), then keyframe k's images."""
+    """The 4 Hz stream: per keyframe k >= 1 the mid images (key `<token k>_mid`), then keyframe k's images.
+
+    Occlusion is taken once per stream frame (from the LiDAR at the keyframe, or at the LiDAR midpoint
+    for a mid frame) with every object as a potential occluder.
+    """
+    lidar = ctx.times.lidar
     for k, tok in enumerate(ctx.sample_tokens):
         if k:
+            mid_time = ctx.seconds(lidar[k - 1] + (lidar[k] - lidar[k - 1]) // 2)
+            visible = _snapshot(rng, ctx.world, mid_time)[0].visible
+            present = ann.mask[k - 1] & ann.mask[k]
             for cam in CAMERAS:
                 j = int(ctx.times.cameras[cam].mid_index[k])
                 if j >= 0:
-                    present = ann.mask[k - 1] & ann.mask[k]
-                    t.frames_2d.append(_image(ctx, rng, cam, j, present, tok + MID_SUFFIX, tok, cam_tokens[cam][j]))
+                    t.frames_2d.append(_image(ctx, rng, cam, j, present, visible, tok + MID_SUFFIX, tok,
+                                              cam_tokens[cam][j]))
         for cam in CAMERAS:
             j = int(ctx.times.cameras[cam].key_index[k])
-            t.frames_2d.append(_image(ctx, rng, cam, j, ann.mask[k], tok, tok, cam_tokens[cam][j]))
+            t.frames_2d.append(_image(ctx, rng, cam, j, ann.mask[k], ann.snapshots[k].visible, tok, tok,
+                                      cam_tokens[cam][j]))
 
 
-def _image(ctx: _SceneCtx, rng: np.random.Generator, cam: str, j: int, present: np.ndarray, key: str,
-           sample: str, sd_token: str) -> Frame2D:
+def _image(ctx: _SceneCtx, rng: np.random.Generator, cam: str, j: int, present: np.ndarray, visible: np.ndarray,
+           key: str, sample: str, sd_token: str) -> Frame2D:
     """2D detections of one image: present objects at the image's own stamp, projected with the real rig."""
     time = ctx.seconds(ctx.times.cameras[cam].stamps[j])
     boxes, vel = ctx.world.boxes_at(time)
-    boxes, vel, label = boxes[present], vel[present], ctx.world.label[present]
+    boxes, vel, label, visible = boxes[present], vel[present], ctx.world.label[present], visible[present]
     ego_xy, ego_yaw = ctx.world.ego_at(time)
     cal = CAMERA_RIG[cam]
     ego = pose_matrix([ego_xy[0], ego_xy[1], 0.0], yaw_quaternion(ego_yaw))
     cam_to_world = ego @ pose_matrix(cal.translation, cal.rotation)
     world_to_cam = invert_rigid(cam_to_world)
     box2d, valid = project_boxes(boxes, cal.intrinsic, world_to_cam, IMAGE_WIDTH, IMAGE_HEIGHT)
-    origin = cam_to_world[:2, 3]
-    dist = np.hypot(boxes[:, 0] - origin[0], boxes[:, 1] - origin[1])
+    dist = np.hypot(boxes[:, 0] - cam_to_world[0, 3], boxes[:, 1] - cam_to_world[1, 3])
     valid &= dist < CAMERA_RANGE
-    vis = visible_fraction(boxes, origin)
-    trunc = _inside_fraction(boxes, box2d, cal.intrinsic, world_to_cam)
+    inside = _inside_fraction(boxes[valid], box2d[valid], cal.intrinsic, world_to_cam)
     n = int(valid.sum())
-    snap = Snapshot(boxes[valid], vel[valid], label[valid], dist[valid], vis[valid], np.zeros(n, np.int64),
+    snap = Snapshot(boxes[valid], vel[valid], label[valid], dist[valid], visible[valid], np.zeros(n, np.int64),
                     ("",) * n)
-    dets = detect_2d(rng, snap, box2d[valid], trunc[valid], IMAGE_WIDTH, IMAGE_HEIGHT)
+    dets = detect_2d(rng, snap, box2d[valid], inside, IMAGE_WIDTH, IMAGE_HEIGHT)
     dets = Detections2D(np.round(dets.boxes, 2), np.round(dets.score, 4), dets.label)
     return Frame2D(key, sample, key == sample, cam, sd_token, dets)
 

@@ -21,7 +21,7 @@ POS3 = np.array([0.15, 0.18, 0.10, 0.12, 0.10, 0.25, 0.15])      # m, grows with
 SIZE3 = np.array([0.10, 0.06, 0.05, 0.08, 0.10, 0.10, 0.08])     # relative
 YAW3 = np.array([0.15, 0.04, 0.04, 0.10, 0.30, 0.08, 0.05])      # rad
 FLIP3 = np.array([0.06, 0.02, 0.02, 0.04, 0.12, 0.05, 0.03])     # yaw off by pi
-VEL3 = np.array([0.35, 0.30, 0.25, 0.35, 0.30, 0.20, 0.30])      # m/s
+VEL3 = np.array([0.30, 0.20, 0.15, 0.30, 0.25, 0.15, 0.20])      # m/s, grows with speed
 LOGIT3 = np.array([0.6, 1.4, 2.0, 0.9, 1.3, 0.5, 1.2])           # score miscalibration per class
 DUP3 = np.array([0.06, 0.05, 0.03, 0.05, 0.08, 0.05, 0.04])
 FP3_RATE = 6.0
@@ -100,7 +100,7 @@ def _noisy_3d(rng, gt: Snapshot, hit: np.ndarray) -> Detections3D:
     b[:, 6] += rng.normal(0, 1, n) * YAW3[c] + np.pi * (rng.random(n) < FLIP3[c])
     b[:, 6] = np.mod(b[:, 6] + np.pi, 2 * np.pi) - np.pi
     speed = np.hypot(v[:, 0], v[:, 1])
-    v += rng.normal(0, 1, (n, 2)) * (VEL3[c] + 0.05 * speed)[:, None]
+    v += rng.normal(0, 1, (n, 2)) * (VEL3[c] + 0.03 * speed)[:, None]
     score = _sigmoid(LOGIT3[c] + 1.2 * (vis - 0.5) - r / 25 + rng.normal(0, 0.9, n))
     return Detections3D(b, v, score, _relabel(rng, c))
 
@@ -147,7 +147,7 @@ def detect_2d(rng: np.random.Generator, gt: Snapshot, box2d: np.ndarray, truncat
     """
     c = gt.label
     size = np.stack([box2d[:, 2] - box2d[:, 0], box2d[:, 3] - box2d[:, 1]], axis=1)
-    p = P2[c] / (1 + (gt.dist / R2[c]) ** 4) * (0.2 + 0.8 * gt.visible) * (0.3 + 0.7 * truncation)
+    p = P2[c] / (1 + (gt.dist / R2[c]) ** 4) * (0.2 + 0.8 * gt.visible) * (0.5 + 0.5 * truncation)
     p = np.where(size[:, 1] < 8.0, 0.3 * p, p)
     hit = rng.random(len(c)) < p
     b, c, size = box2d[hit].copy(), c[hit], size[hit]

@@ -56,7 +56,6 @@ class Trajectories:
 class World:
     """The ego and N road users of one scene."""
 
-    duration: float
     ego: Trajectories          # N = 1
     movers: Trajectories
     label: np.ndarray          # (N,) class index
@@ -151,7 +150,7 @@ class Road:
 
 @dataclass
 class _Plan:
-    """Road-user candidates: class, placement role, size, and path on the road or across it."""
+    """Road-user candidates: class, size, rest heading, planned path, and an optional turn off the road."""
 
     label: list = field(default_factory=list)
     size: list = field(default_factory=list)
@@ -262,13 +261,13 @@ def _arc_near(road: Road, xy: np.ndarray) -> np.ndarray:
 
 
 def _turn_off(traj: Trajectories, i: int, start: float, rate: float) -> Trajectories:
-    """Replace mover i's path after `start` by a CTRV turn (3-5 s at `rate`), then straight driving."""
+    """Replace mover i's path after `start` by a free CTRV turn (4 s at `rate`), then straight driving."""
     k = int(np.searchsorted(traj.t, start))
     rest = traj.t[k:] - traj.t[k]
-    v = traj.speed[i, k]
-    w_cmd = np.where(rest < 4.0, rate, 0.0)[None]
     if len(rest) < 2:
         return traj
+    v = traj.speed[i, k]
+    w_cmd = np.where(rest < 4.0, rate, 0.0)[None]
     free = integrate(rest, traj.xy[i, k][None], [traj.yaw[i, k]], [v], np.full((1, len(rest)), v), w_cmd,
                      np.array([2.0]), np.array([3.5]), np.array([2.0]))
     xy, yaw, speed = traj.xy.copy(), traj.yaw.copy(), traj.speed.copy()
@@ -314,22 +313,14 @@ def _join(a: Trajectories, b: Trajectories, sel: np.ndarray) -> Trajectories:
                         np.concatenate([a.speed, b.speed[sel]]))
 
 
-def _statics(rng, ego: Trajectories, duration: float) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Barriers and traffic cones along the road edges (untracked classes for the 3D detector)."""
-    n = 10
-    t_a = rng.uniform(0.0, duration, n)
-    rows, names = [], []
-    for t in t_a:
-        xy, yaw, _ = ego.at(t)
-        name = str(rng.choice(["barrier", "traffic_cone"]))
-        lateral = rng.choice([-1.0, 1.0]) * rng.uniform(7.3, 7.8)
-        s = rng.uniform(-10.0, 40.0)
-        c, sn = np.cos(yaw[0]), np.sin(yaw[0])
-        p = xy[0] + s * np.array([c, sn]) + lateral * np.array([-sn, c])
-        w, l, h = (2.4, 0.5, 1.0) if name == "barrier" else (0.4, 0.4, 0.9)
-        rows.append([p[0], p[1], h / 2, w, l, h, yaw[0] + np.pi / 2])
-        names.append(name)
-    return np.asarray(rows), tuple(names)
+def _statics(rng, road: Road, ego: Trajectories, n: int = 10) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Barriers and traffic cones at the kerbs (untracked classes, seen only by the 3D detector)."""
+    s = np.array([road.arc_of(t, ego) for t in rng.uniform(0.0, ego.t[-1], n)]) + rng.uniform(-10.0, 40.0, n)
+    xy, heading = road.place(s, rng.choice([-1.0, 1.0], n) * rng.uniform(9.3, 9.6, n))
+    names = tuple(str(x) for x in rng.choice(["barrier", "traffic_cone"], n))
+    size = np.array([(2.4, 0.5, 1.0) if name == "barrier" else (0.4, 0.4, 0.9) for name in names])
+    rows = np.concatenate([xy, size[:, 2:] / 2, size, (heading + np.pi / 2)[:, None]], axis=1)
+    return rows, names
 
 
 @dataclass
@@ -371,16 +362,16 @@ def make_world(rng: np.random.Generator, duration: float, origin: np.ndarray, he
     movers = Trajectories(ego.t, pop.movers.xy[1:], pop.movers.yaw[1:], pop.movers.speed[1:])
     size = pop.size[1:]
     z = size[:, 2] / 2 + rng.uniform(-0.1, 0.1, len(size))
-    statics, names = _statics(rng, ego, duration)
-    return World(duration, ego, movers, np.asarray(pop.label, dtype=np.int64), size, z,
+    statics, names = _statics(rng, road, ego)
+    return World(ego, movers, np.asarray(pop.label, dtype=np.int64), size, z,
                  np.asarray(pop.parked, dtype=bool), statics, names)
 
 
-def visible_fraction(boxes: np.ndarray, origin: np.ndarray, rays: int = 9) -> np.ndarray:
-    """(N,) fraction of each box's BEV silhouette seen from `origin` past the other boxes.
+def visible_fraction(boxes: np.ndarray, origin: np.ndarray, sensor_height: float = 1.84, rays: int = 9) -> np.ndarray:
+    """(N,) fraction of each box seen from a sensor at `origin` (xy) and `sensor_height` past the others.
 
-    Rays fan out across each box's angular extent; a ray is blocked by any nearer box that spans its
-    bearing and is at least 70% as tall as the target.
+    Rays fan out across each box's angular extent. A nearer box spanning a ray hides the part of the
+    target below the sight line over its top; the ray's hidden fraction is the largest such part.
     """
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     n = len(b)
@@ -389,17 +380,18 @@ def visible_fraction(boxes: np.ndarray, origin: np.ndarray, rays: int = 9) -> np
     rel = footprint(b) - origin[:2]                                   # (N, 4, 2)
     bearing = np.arctan2(rel[..., 1], rel[..., 0])
     centre = b[:, :2] - origin[:2]
-    dist, mid = np.hypot(centre[:, 0], centre[:, 1]), np.arctan2(centre[:, 1], centre[:, 0])
+    dist, mid = np.maximum(np.hypot(centre[:, 0], centre[:, 1]), 0.1), np.arctan2(centre[:, 1], centre[:, 0])
     own = _wrap(bearing - mid[:, None])
     fan = own.min(1)[:, None] + (own.max(1) - own.min(1))[:, None] * np.linspace(0.05, 0.95, rays)[None]
     ray = mid[:, None] + fan                                           # (N, R)
     span = _wrap(bearing[None, None] - ray[:, :, None, None])          # (N, R, N, 4)
     lo, hi = span.min(-1), span.max(-1)
     covers = (lo < 0) & (hi > 0) & (hi - lo < np.pi)
-    blocker = (dist[None, :] < dist[:, None] - 0.5) & (b[None, :, 5] >= 0.7 * b[:, None, 5])
-    blocker &= ~np.eye(n, dtype=bool)
-    blocked = (covers & blocker[:, None, :]).any(-1)
-    return 1.0 - blocked.mean(1)
+    top = b[:, 2] + b[:, 5] / 2
+    sight = sensor_height + (top[None, :] - sensor_height) * dist[:, None] / dist[None, :]   # (target, blocker)
+    hidden = np.clip(sight / top[:, None], 0.0, 1.0)
+    hidden *= (dist[None, :] < dist[:, None] - 0.5) & ~np.eye(n, dtype=bool)
+    return 1.0 - (covers * hidden[:, None, :]).max(-1).mean(1)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

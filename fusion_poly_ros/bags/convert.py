@@ -48,6 +48,13 @@ def _ns(timestamp_us: int) -> int:
     return int(timestamp_us) * 1000
 
 
+def _message(topic: str, ns: int, msg, types) -> BagMessage:
+    """A bag message whose header stamp is exactly its log time (float seconds cannot hold every ns)."""
+    if hasattr(msg, "header"):
+        msg.header.stamp = types.new("builtin_interfaces/msg/Time", sec=ns // 10 ** 9, nanosec=ns % 10 ** 9)
+    return BagMessage(topic, ns, msg)
+
+
 def _calibration_messages(scene: Scene, types) -> list[BagMessage]:
     """Extrinsics and CameraInfo per camera at the scene start, again whenever a camera's calibration changes."""
     t0 = _scene_start(scene)
@@ -62,10 +69,10 @@ def _calibration_messages(scene: Scene, types) -> list[BagMessage]:
             last = calib
             stamp_ns = t0 if f is frames[0] else _ns(f.timestamp)
             frame_id = layout.camera_frame(cam)
-            out.append(BagMessage(layout.camera_topic(cam, "extrinsics"), stamp_ns, encode_extrinsics(
-                f.sensor.matrix(), layout.EGO_FRAME, frame_id, stamp_ns * 1e-9, types)))
-            out.append(BagMessage(layout.camera_topic(cam, "camera_info"), stamp_ns, encode_camera_info(
-                f.intrinsic, f.width, f.height, frame_id, stamp_ns * 1e-9, types)))
+            out.append(_message(layout.camera_topic(cam, "extrinsics"), stamp_ns, encode_extrinsics(
+                f.sensor.matrix(), layout.EGO_FRAME, frame_id, types=types), types))
+            out.append(_message(layout.camera_topic(cam, "camera_info"), stamp_ns, encode_camera_info(
+                f.intrinsic, f.width, f.height, frame_id, types=types), types))
     return out
 
 
@@ -90,22 +97,22 @@ def scene_messages(scene: Scene, det3d: Mapping[str, Detections3D], frames2d: li
             dets = Detections3D.empty()
         counts["keyframes"] += 1
         counts["boxes_3d"] += len(dets)
-        out.append(BagMessage(layout.LIDAR_TOPIC, ns, encode_detections3d(
-            world_to_ego(dets, pose), stamp, layout.EGO_FRAME, types)))
-        out.append(BagMessage(layout.SAMPLE_TOKEN_TOPIC, ns, types.new("std_msgs/msg/String", data=kf.token)))
+        out.append(_message(layout.LIDAR_TOPIC, ns, encode_detections3d(
+            world_to_ego(dets, pose), stamp, layout.EGO_FRAME, types), types))
+        out.append(_message(layout.SAMPLE_TOKEN_TOPIC, ns, types.new("std_msgs/msg/String", data=kf.token), types))
         if gt is not None:
-            out.append(BagMessage(layout.GT_TOPIC, ns, encode_detections3d(
-                world_to_ego(_gt_detections(gt.get(kf.token)), pose), stamp, layout.EGO_FRAME, types)))
+            out.append(_message(layout.GT_TOPIC, ns, encode_detections3d(
+                world_to_ego(_gt_detections(gt.get(kf.token)), pose), stamp, layout.EGO_FRAME, types), types))
     for cam_frame, frame in frames2d:
         ns = _ns(cam_frame.timestamp)
         pose_stamps.setdefault(ns, cam_frame.ego_pose.matrix())
         counts["frames_2d_key" if cam_frame.is_key_frame else "frames_2d_mid"] += 1
         counts["boxes_2d"] += len(frame.dets)
-        out.append(BagMessage(layout.camera_topic(cam_frame.camera, "detections_2d"), ns, encode_detections2d(
-            frame.dets, cam_frame.stamp, layout.camera_frame(cam_frame.camera), types)))
+        out.append(_message(layout.camera_topic(cam_frame.camera, "detections_2d"), ns, encode_detections2d(
+            frame.dets, cam_frame.stamp, layout.camera_frame(cam_frame.camera), types), types))
     for ns, pose in pose_stamps.items():
-        out.append(BagMessage(layout.ODOMETRY_TOPIC, ns, encode_odometry(
-            ns * 1e-9, pose, layout.WORLD_FRAME, layout.EGO_FRAME, types)))
+        out.append(_message(layout.ODOMETRY_TOPIC, ns, encode_odometry(
+            ns * 1e-9, pose, layout.WORLD_FRAME, layout.EGO_FRAME, types), types))
     return out
 
 

@@ -222,7 +222,8 @@ def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings
     return state.result(time.perf_counter() - t0)
 
 
-def _replay_job(args: tuple) -> BagResult:
+def replay_job(args: tuple) -> BagResult:
+    """replay_bag(*args): a picklable worker entry point."""
     return replay_bag(*args)
 
 
@@ -238,7 +239,7 @@ def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | P
     settings = settings or ReplaySettings()
     if out_bag is not None and not settings.keep_ticks:
         settings = ReplaySettings(settings.buffer, settings.max_pose_extrapolation, keep_ticks=True)
-    results = run_jobs(_replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
+    results = run_jobs(replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
     replay = ReplayResult(results, submission_results(results))
     if out is not None:
         write_submission(out, replay.results)
@@ -247,10 +248,10 @@ def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | P
     return replay
 
 
-def run_jobs(fn, args: list[tuple], jobs: int, progress: bool, desc: str) -> list:
+def run_jobs(fn, args: list[tuple], jobs: int, progress: bool, desc: str, unit: str = "bag") -> list:
     """`fn` over `args` in order, in a pool of `jobs` spawned processes when jobs > 1, with a progress bar."""
     from tqdm import tqdm
-    bar = tqdm(total=len(args), desc=desc, unit="bag", disable=not progress)
+    bar = tqdm(total=len(args), desc=desc, unit=unit, disable=not progress)
     try:
         if jobs <= 1 or len(args) <= 1:
             out = []

@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from fusion_poly_ros.core.types import CLASS_INDEX, Detections3D, Tracks
+from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D, Tracks
 from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes import formats as F
 from fusion_poly_ros.nuscenes.geometry import invert_rigid, pose_matrix, quaternion_yaw, yaw_quaternion
@@ -249,6 +249,12 @@ def test_2d_writers_round_trip(tmp_path):
         order_a, order_b = np.lexsort(a.dets.boxes.T), np.lexsort(b.dets.boxes.T)
         np.testing.assert_allclose(a.dets.boxes[order_a], b.dets.boxes[order_b])
         assert a.dets.label[order_a].tolist() == b.dets.label[order_b].tolist()
+
+
+def test_fusion_poly_writer_requires_mid_frame_tokens(tmp_path):
+    frame = F.Frame2D(TOK_B + "_mid", TOK_B, False, "CAM_FRONT", "", Detections2D.empty())
+    with pytest.raises(ValueError, match="no camera sample_data token"):
+        F.write_fusion_poly_2d(tmp_path / "x.json", [frame])
 
 
 def test_tracking_submission_sorted_capped_and_complete(tmp_path):

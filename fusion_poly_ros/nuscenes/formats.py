@@ -352,9 +352,14 @@ def write_tracking_submission(path: str | Path, tracks_by_sample: Mapping[str, T
 
 
 def write_fusion_poly_2d(path: str | Path, frames: Iterable[Frame2D]) -> None:
-    """Write frames in the Fusion-Poly layout, one entry per frame key in first-seen order."""
+    """Write frames in the Fusion-Poly layout, one entry per frame key in first-seen order.
+
+    Raises ValueError for a mid frame without its camera sample_data token (the layout requires it).
+    """
     out: dict[str, dict] = {}
     for f in frames:
+        if f.key != f.sample_token and not f.sample_data_token:
+            raise ValueError(f"mid frame {f.key} {f.camera}: no camera sample_data token")
         rows = np.concatenate([f.dets.boxes, f.dets.score[:, None]], axis=1).tolist()
         rows = [r + [int(lab)] for r, lab in zip(rows, f.dets.label)]
         entry = out.setdefault(f.key, {})

@@ -136,8 +136,8 @@ class NuScenesTables:
     scenes: tuple[Scene, ...]
     missing_scenes: tuple[str, ...]               # split scene names absent from the tables
     ground_truth: Mapping[str, GroundTruth] = field(default_factory=dict)   # sample token -> GT (with_gt)
-    _frames: dict = field(default_factory=dict, repr=False)
-    _keyframes: dict = field(default_factory=dict, repr=False)
+    _frames: dict = field(default_factory=dict, repr=False, compare=False)
+    _keyframes: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for scene in self.scenes:

@@ -501,21 +501,20 @@ def main(args: Sequence[str] | None = None) -> int:
     """Console script `fusion_poly_node`: spin the node in a SingleThreadedExecutor until Ctrl-C."""
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     rclpy.init(args=args)
+    node, executor = None, SingleThreadedExecutor()
     try:
         node = FusionPolyNode()
+        executor.add_node(node)
+        executor.spin()
     except (SettingsError, ConfigError) as exc:
         print(f"fusion_poly_node: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
         return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         executor.shutdown()
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 

@@ -12,7 +12,7 @@ import yaml
 
 from msg_adapters.classes import ClassMap, get_class_map
 from msg_adapters.errors import DecodeError
-from msg_adapters.pointcloud import Column, Table, decode_table
+from msg_adapters.pointcloud import FLOATS, INTEGERS, Column, Table, decode_table
 
 from fusion_poly_ros.errors import UserError
 
@@ -68,8 +68,9 @@ def to_yaml(plain: Any) -> str:
 
 # ----------------------------------------------------------------------------- PointCloud2 tables
 def cloud_table(msg: Any) -> Table:
-    """Every scalar (count == 1) field of a PointCloud2 as a column; DecodeError if the cloud is malformed."""
-    columns = [Column(str(f.name), int(f.datatype), (int(f.datatype),)) for f in msg.fields if int(f.count) == 1]
+    """Every scalar (count 1, known datatype) field of a PointCloud2 as a column; DecodeError if malformed."""
+    columns = [Column(str(f.name), int(f.datatype), FLOATS if int(f.datatype) in FLOATS else INTEGERS)
+               for f in msg.fields if int(f.count) == 1 and int(f.datatype) in FLOATS + INTEGERS]
     if not columns:
         raise DecodeError("PointCloud2: no scalar fields")
     return decode_table(msg, columns, "PointCloud2")

@@ -51,7 +51,10 @@ def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str
     out = Path(out_dir) if out_dir is not None else results.with_name(results.stem + "_eval")
     out.mkdir(parents=True, exist_ok=True)
     cfg = config_factory(EVAL_CONFIG)
-    quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
+    quiet = contextlib.ExitStack()
+    if not verbose:
+        quiet.enter_context(contextlib.redirect_stdout(io.StringIO()))
+        quiet.enter_context(contextlib.redirect_stderr(io.StringIO()))
     try:
         with quiet, warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)

@@ -10,35 +10,42 @@ See docs/node.md.
 """
 from __future__ import annotations
 
-import sys
-import time
-import traceback
-from collections import Counter, deque
-from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+import os
 
-import numpy as np
+# The core batches many tiny matrix products; multi-threaded OpenBLAS makes them ~100x slower (threads spin
+# and contend, most of all next to the DDS threads). Must be set before numpy loads; an explicit setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from msg_adapters import topics as default_topics
-import rclpy
-from rclpy.node import Node
+import sys  # noqa: E402  (imports after the environment set-up above)
+import time  # noqa: E402
+import traceback  # noqa: E402
+from collections import Counter, deque  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from typing import Any, Callable, Sequence  # noqa: E402
 
-from msg_adapters.backend import get_msg_types
-from msg_adapters.calib import decode_camera_info, decode_extrinsics, decode_odometry
-from msg_adapters.classes import ClassMap
-from msg_adapters.detections import decode_detections2d, decode_detections3d
-from msg_adapters.errors import DecodeError
-from msg_adapters.markers import MarkerPublisherState
-from msg_adapters.tracks import encode_tracks
-from msg_adapters.transforms import pose_matrix
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
 
-from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config
-from fusion_poly_ros.core.tracker import FusionPolyTracker
-from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D, Tracks
-from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder
-from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter, StatusEntry,
-                                              drop_status, flatten_counts, input_status, tick_status)
-from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer
+from msg_adapters import topics as default_topics  # noqa: E402
+from msg_adapters.backend import get_msg_types  # noqa: E402
+from msg_adapters.calib import decode_camera_info, decode_extrinsics, decode_odometry  # noqa: E402
+from msg_adapters.classes import ClassMap  # noqa: E402
+from msg_adapters.detections import decode_detections2d, decode_detections3d  # noqa: E402
+from msg_adapters.errors import DecodeError  # noqa: E402
+from msg_adapters.markers import MarkerPublisherState  # noqa: E402
+from msg_adapters.tracks import encode_tracks  # noqa: E402
+from msg_adapters.transforms import pose_matrix  # noqa: E402
+
+from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config  # noqa: E402
+from fusion_poly_ros.core.tracker import FusionPolyTracker  # noqa: E402
+from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D, Tracks  # noqa: E402
+from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder  # noqa: E402
+from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
+                                              StatusEntry, drop_status, flatten_counts, input_status,
+                                              tick_status)
+from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer  # noqa: E402
 
 NODE_NAME = "fusion_poly"
 CAMERA_PLACEHOLDER = "{camera}"
@@ -457,7 +464,8 @@ class FusionPolyNode(Node):
             input_status(f"{self.get_name()}: inputs", self.meters, time.monotonic(), stale_after=2.0),
             drop_status(f"{self.get_name()}: drops", drops, self._previous_drops),
             tick_status(f"{self.get_name()}: ticks", dict(self.events), self.latency, len(self.last_tracks),
-                        extra=sorted(flatten_counts("tracker", self.tracker_totals + self.tracker.stats).items())),
+                        extra=[("live_tracks", len(self.tracker.tracks)), *sorted(
+                            flatten_counts("tracker", self.tracker_totals + self.tracker.stats).items())]),
         ]
         if drops.get("tracker_error", 0) or any(k.startswith("internal_error") for k in drops):
             entries[1].level = ERROR

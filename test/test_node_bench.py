@@ -1,0 +1,67 @@
+"""Pieces of `fusion-poly bench --node` that decide what is measured (no DDS, no timing)."""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from msg_adapters import encode_tracks, get_msg_types  # noqa: E402
+from msg_adapters import topics as node_topics  # noqa: E402
+
+from fusion_poly_ros import bench_node  # noqa: E402
+from fusion_poly_ros.core.types import Tracks  # noqa: E402
+from fusion_poly_ros.node_bench import Outgoing, _stamp_and_width, releases  # noqa: E402
+from fusion_poly_ros.sync import LIDAR  # noqa: E402
+
+CAM = "CAM_FRONT"
+
+
+def test_stamp_and_width_read_from_the_serialised_track_table():
+    types = get_msg_types("rclpy")
+    tracks = Tracks(np.arange(3), np.zeros(3, np.int64), np.full(3, 0.5), np.ones((3, 7)), np.zeros((3, 2)),
+                    np.ones(3, np.int64), np.ones(3, np.int64), np.zeros(3, np.int8))
+    for frame in ("map", "a_longer_world_frame"):
+        raw = types.serialize(encode_tracks(tracks, 1234.5678, frame, types))
+        stamp, width = _stamp_and_width(raw)
+        assert stamp == pytest.approx(1234.5678, abs=1e-9) and width == 3
+
+
+def _msg(at: float, source: str, stamp: float) -> Outgoing:
+    topic = {LIDAR: node_topics.DETECTIONS_3D, "": node_topics.EGO_POSE}.get(source, "cameras/x/detections_2d")
+    return Outgoing(at, topic, b"", source, stamp)
+
+
+def test_a_tick_is_released_by_the_message_completing_it_or_by_the_pose_it_waits_for():
+    messages = [
+        _msg(0.00, "", 100.00),          # 0 odometry
+        _msg(0.00, LIDAR, 100.00),       # 1 LiDAR at 100.00
+        _msg(0.02, CAM, 100.02),         # 2 camera 20 ms after it: closer than any later frame can be
+        _msg(0.03, "", 100.03),          # 3 odometry now covers the camera stamp
+        _msg(0.20, LIDAR, 100.20),       # 4 LiDAR at 100.20
+        _msg(0.21, "", 100.21),          # 5
+        _msg(0.26, CAM, 100.26),         # 6 outside 100.20's window: past it, completes 100.20
+        _msg(0.27, "", 100.27),          # 7
+    ]
+    # the last camera frame forms an async tick, flushed at the end, which waits for the odometry at 100.27
+    assert releases(messages, (CAM,), factor=1.0) == {100.00: 3, 100.20: 6, 100.26: 7}
+
+
+def test_a_tick_forced_out_by_max_latency_counts_from_its_newest_member():
+    messages = [_msg(0.0, "", 100.0), _msg(0.0, LIDAR, 100.0), _msg(0.5, CAM, 100.5), _msg(0.6, "", 100.6)]
+    # the camera comes too late for 100.0, which max_latency (0.3 s) forces out at 0.3 s
+    assert releases(messages, (CAM,), factor=1.0) == {100.0: 1, 100.5: 3}
+    # at twice real time the camera frame arrives after 0.25 s, in time to complete 100.0 (it lies past its window)
+    assert releases(messages, (CAM,), factor=2.0) == {100.0: 2, 100.5: 3}
+
+
+def test_options_are_prefixed_and_validated():
+    parser = argparse.ArgumentParser()
+    bench_node.add_arguments(parser)
+    args = parser.parse_args(["--node", "--node-rates", "1,x"])
+    assert args.node and args.node_seconds == 6.0
+    from fusion_poly_ros.errors import UserError
+    with pytest.raises(UserError, match="--node-rates"):
+        bench_node.run(args)

@@ -13,7 +13,7 @@ from .facm import CameraMatches, match_2d, match_3d
 from .fate import Lifecycle
 from .gaam import GaamSettings, refine
 from .kalman import kf_predict_cov, kf_update
-from .preprocess import FusedDetections, fuse, scale_nms, score_filter, validate_2d, validate_3d
+from .preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
 from .projection import camera_points
 from .types import CLASSES, CameraView, Detections3D, Tick, Tracks, UpdateKind
 
@@ -145,11 +145,9 @@ class FusionPolyTracker:
 
     def _sync(self, tick: Tick, dets: Detections3D, cameras: tuple[CameraView, ...]) -> None:
         sw, p = self.cfg.switches, self.params
-        if sw["facm"] or sw["gaam"]:
-            fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
-        else:
-            fused = FusedDetections(Detections3D.empty(), np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)),
-                                    dets, tuple(c.dets for c in cameras))
+        # 3D-2D fusion is pre-processing, not FACM: with every switch off (the paper's baseline) mix rows still
+        # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
+        fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
         pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
                                                        self.cfg.association["nms_gate"]))
         mix = fused.mix

@@ -22,11 +22,22 @@ import time  # noqa: E402
 import traceback  # noqa: E402
 from collections import Counter, deque  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
 from typing import Any, Callable, Sequence  # noqa: E402
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import TransformStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import CameraInfo, PointCloud2  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from msg_adapters import topics as default_topics  # noqa: E402
 from msg_adapters.backend import get_msg_types  # noqa: E402
@@ -37,6 +48,7 @@ from msg_adapters.errors import DecodeError  # noqa: E402
 from msg_adapters.markers import MarkerPublisherState  # noqa: E402
 from msg_adapters.tracks import encode_tracks  # noqa: E402
 from msg_adapters.transforms import pose_matrix  # noqa: E402
+from msg_adapters.vision import encode_tracks_detection3d_array, has_vision_msgs  # noqa: E402
 
 from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config  # noqa: E402
 from fusion_poly_ros.core.tracker import FusionPolyTracker  # noqa: E402
@@ -45,6 +57,7 @@ from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder  # 
 from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
                                               StatusEntry, drop_status, flatten_counts, input_status,
                                               tick_status)
+from fusion_poly_ros.paths import config_path  # noqa: E402
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer  # noqa: E402
 
 NODE_NAME = "fusion_poly"
@@ -171,9 +184,6 @@ def _extrinsics_param(camera: str, values: Sequence[float]) -> np.ndarray:
 
 def load_tracker_config(name: str) -> TrackerConfig:
     """'' -> the packaged nuscenes.yaml; a plain file name -> config/<name>; anything else -> a path."""
-    from pathlib import Path
-
-    from fusion_poly_ros.paths import config_path
     if not name:
         return default_config()
     if Path(name).name == name and not Path(name).exists():
@@ -236,8 +246,6 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _declare_settings(self) -> NodeSettings:
-        from rcl_interfaces.msg import ParameterDescriptor
-        from rclpy.parameter import Parameter
         values = {}
         for name, default, description in PARAMETERS:
             desc = ParameterDescriptor(name=name, description=description, read_only=True)
@@ -254,12 +262,6 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ subscriptions and publishers
     def _create_io(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import TransformStamped
-        from nav_msgs.msg import Odometry
-        from rclpy.clock import Clock, ClockType
-        from sensor_msgs.msg import CameraInfo, PointCloud2
-        from visualization_msgs.msg import MarkerArray
         s = self.settings
         inputs = _qos(s.input_reliability, "volatile", s.input_depth)
         latched = _qos("reliable", "transient_local", 5)
@@ -279,6 +281,10 @@ class FusionPolyNode(Node):
         self.tracks_pub = self.create_publisher(PointCloud2, default_topics.TRACKS, outputs)
         self.markers_pub = self.create_publisher(MarkerArray, default_topics.MARKERS, outputs)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", outputs)
+        self.vision_pub = None
+        if has_vision_msgs(self.types):          # a full ROS install: also offer vision_msgs/Detection3DArray
+            self.vision_pub = self.create_publisher(self.types.get("vision_msgs/msg/Detection3DArray"),
+                                                    default_topics.TRACKS_VISION, outputs)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
         self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics), clock=steady)
@@ -412,6 +418,9 @@ class FusionPolyNode(Node):
         self.latency.add(time.perf_counter() - release_wall)
         self.events["sync_ticks" if tick.sync else "async_ticks"] += 1
         self.last_tracks = tracks
+        if self.vision_pub is not None and self.vision_pub.get_subscription_count():
+            self.vision_pub.publish(encode_tracks_detection3d_array(tracks, tick.stamp, self.settings.world_frame,
+                                                                    self.types))
         self._publish_markers(tracks, tick.stamp)
 
     def _publish_markers(self, tracks: Tracks, stamp: float) -> None:
@@ -484,7 +493,6 @@ class FusionPolyNode(Node):
         return out
 
     def publish_diagnostics(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         for e in self.diagnostics():
@@ -498,7 +506,6 @@ class FusionPolyNode(Node):
 
 
 def _qos(reliability: str, durability: str, depth: int) -> Any:
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
@@ -507,7 +514,6 @@ def _qos(reliability: str, durability: str, depth: int) -> Any:
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console script `fusion_poly_node`: spin the node in a SingleThreadedExecutor until Ctrl-C."""
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     rclpy.init(args=args)
     node, executor = None, SingleThreadedExecutor()
     try:

@@ -10,7 +10,8 @@ Latency of a tick = arrival of its ~/tracks here - sending of the input that rel
 completed the tick in the timestamp buffer, or the odometry sample the tick waited for), both on this process's
 clock, so it includes DDS delivery both ways; the node's own figure (its input callback -> publication of
 ~/tracks) comes from its /diagnostics. A rate is sustained when every expected tick arrives and the latency
-does not grow over the run (the median of the last third of the ticks stays within 25 ms of the first third's).
+does not grow over the run (its least-squares slope against wall time stays below 0.05 s/s; a node that falls
+behind by a fraction x of its load grows it by x s/s).
 
 `fusion-poly bench` pins this process to one core (unless --no-pin); the node then gets another core of its own
 when there is one.
@@ -54,6 +55,7 @@ from fusion_poly_ros.tools.common import ros_session
 WORLD, EGO = "map", "base_link"
 T0 = 1000.0                     # stamp of the first message (s)
 WARMUP = 1.0                    # s of wall time at the start of a level left out of the latency figures
+MAX_SLOPE = 0.05                # s of latency gained per s of wall time beyond which the node falls behind
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,7 @@ class LevelResult:
     node_p99_ms: float
     tracks_mean: float
     live_tracks: float
+    latency_slope: float        # s of latency gained per s of wall time
     sustained: bool
     drops: dict[str, int] = field(default_factory=dict)
 
@@ -306,28 +309,35 @@ def run_level(args: argparse.Namespace, stream: Stream, factor: float, config: s
         _stop_node(proc)
 
 
+def latency_slope(send_times: list[float], latencies: list[float]) -> float:
+    """Least-squares growth of the latency per second of wall time (a node that keeps up: about 0)."""
+    if len(latencies) < 3 or np.ptp(send_times) == 0:
+        return float("inf")
+    return float(np.polyfit(np.asarray(send_times) - send_times[0], latencies, 1)[0])
+
+
 def _summarise(factor: float, sent: list[float], released: dict[float, int], bench: Bench) -> LevelResult:
     got = {round(stamp, 6): (recv, width) for recv, stamp, width in bench.received}
-    lat, widths = [], []
+    lat, widths, send_times = [], [], []
     for stamp, index in sorted(released.items()):
         hit = got.get(round(stamp, 6))
         if hit is not None and stamp - T0 >= WARMUP * factor:
             lat.append(hit[0] - sent[index])
             widths.append(hit[1])
+            send_times.append(sent[index])
     lat_ms = 1e3 * np.array(lat) if lat else np.full(1, np.nan)
-    third = max(len(lat_ms) // 3, 1)
-    steady = bool(np.median(lat_ms[-third:]) <= np.median(lat_ms[:third]) + 25.0)
     diag = _diagnostic_values(bench.diagnostics[-1]) if bench.diagnostics else {}
     ticks = diag.get("fusion_poly: ticks", {})
     drops = {k: int(v) for k, v in diag.get("fusion_poly: drops", {}).items() if v.isdigit() and int(v)}
     received = sum(1 for s in released if round(s, 6) in got)
+    slope = latency_slope(send_times, lat)
     return LevelResult(
         factor=factor, lidar_hz=20.0 * factor, camera_hz=12.0 * factor, expected_ticks=len(released),
         received_ticks=received, e2e_p50_ms=float(np.percentile(lat_ms, 50)),
         e2e_p99_ms=float(np.percentile(lat_ms, 99)), node_p50_ms=float(ticks.get("latency_p50_ms", "nan")),
         node_p99_ms=float(ticks.get("latency_p99_ms", "nan")),
         tracks_mean=float(np.mean(widths)) if widths else 0.0, live_tracks=float(ticks.get("live_tracks", "nan")),
-        sustained=steady and received == len(released), drops=drops)
+        latency_slope=slope, sustained=received == len(released) and slope < MAX_SLOPE, drops=drops)
 
 
 # ----------------------------------------------------------------------------- all levels
@@ -336,7 +346,8 @@ def _format(r: LevelResult) -> str:
     return (f"x{r.factor:<5g} LiDAR {r.lidar_hz:5.1f} Hz, cameras {r.camera_hz:5.1f} Hz: ticks "
             f"{r.received_ticks}/{r.expected_ticks}, latency e2e p50 {r.e2e_p50_ms:7.1f} ms p99 "
             f"{r.e2e_p99_ms:7.1f} ms, node p50 {r.node_p50_ms:7.1f} ms p99 {r.node_p99_ms:7.1f} ms, "
-            f"tracks {r.tracks_mean:5.1f} reported / {r.live_tracks:5.0f} live: {verdict}")
+            f"tracks {r.tracks_mean:5.1f} reported / {r.live_tracks:5.0f} live, latency slope "
+            f"{r.latency_slope:+.3f} s/s: {verdict}")
 
 
 

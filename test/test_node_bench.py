@@ -13,7 +13,7 @@ from msg_adapters import topics as node_topics  # noqa: E402
 
 from fusion_poly_ros import bench_node  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
-from fusion_poly_ros.node_bench import Outgoing, _stamp_and_width, releases  # noqa: E402
+from fusion_poly_ros.node_bench import Outgoing, _stamp_and_width, latency_slope, releases  # noqa: E402
 from fusion_poly_ros.sync import LIDAR  # noqa: E402
 
 CAM = "CAM_FRONT"
@@ -55,6 +55,14 @@ def test_a_tick_forced_out_by_max_latency_counts_from_its_newest_member():
     assert releases(messages, (CAM,), factor=1.0) == {100.0: 1, 100.5: 3}
     # at twice real time the camera frame arrives after 0.25 s, in time to complete 100.0 (it lies past its window)
     assert releases(messages, (CAM,), factor=2.0) == {100.0: 2, 100.5: 3}
+
+
+def test_latency_slope_tells_a_backlog_from_jitter():
+    t = np.arange(0.0, 6.0, 0.05)
+    jitter = 0.02 + 0.01 * np.where(np.arange(len(t)) % 2, 1.0, -1.0)
+    assert abs(latency_slope(list(t), list(jitter))) < 1e-3
+    assert latency_slope(list(t), list(0.02 + 0.5 * t)) == pytest.approx(0.5)      # load 1.5: 0.5 s/s
+    assert latency_slope([1.0, 1.0], [0.1, 0.2]) == float("inf")                     # too few ticks
 
 
 def test_options_are_prefixed_and_validated():

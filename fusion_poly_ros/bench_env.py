@@ -1,0 +1,56 @@
+"""Process set-up for benchmarks: one CPU core and single-threaded BLAS/OpenMP.
+
+Import and call `prepare()` before numpy is imported: the thread-count variables are read by OpenBLAS, MKL
+and OpenMP when their libraries load. If numpy is already loaded, threadpoolctl (when installed) caps the
+running pools instead. This module imports nothing heavy.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def limit_threads() -> dict:
+    """Ask every numeric library for one thread; returns how that was done (for the report)."""
+    numpy_loaded = "numpy" in sys.modules
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+    capped = False
+    if numpy_loaded:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:
+            pass
+        else:
+            threadpool_limits(limits=1)
+            capped = True
+    return {"variables": {name: "1" for name in THREAD_VARIABLES}, "set_before_numpy": not numpy_loaded,
+            "threadpoolctl_capped": capped}
+
+
+def thread_pools() -> list[str] | None:
+    """'library=threads' of the loaded BLAS/OpenMP pools (threadpoolctl), or None when it is not installed."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return None
+    return sorted({f"{p['internal_api']}={p['num_threads']}" for p in threadpool_info()})
+
+
+def pin_cpu(enabled: bool = True) -> int | None:
+    """Pin this process to one core (CPU 0 if allowed, else the lowest allowed); None if not pinned."""
+    if not enabled or not hasattr(os, "sched_setaffinity"):
+        return None
+    allowed = os.sched_getaffinity(0)
+    cpu = 0 if 0 in allowed else min(allowed)
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
+def prepare(pin: bool = True) -> dict:
+    """Pin and limit threads; returns {'pinned_cpu', 'cpus_available', 'threads'} for the report."""
+    available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cpu = pin_cpu(pin)
+    return {"pinned_cpu": cpu, "cpus_available": available, "threads": limit_threads()}

@@ -1,0 +1,74 @@
+"""`fusion-poly bench`: latency, per-stage time and memory of the tracking core on synthetic streams.
+
+Extension point: if the module `fusion_poly_ros.bench_node` exists, its `add_arguments(parser)` appends its
+options (`--node` and `--node-*`; it shares --scenario, --seed, --config and --json) and `run(args)` hands over
+to `bench_node.run(args)` when `args.node` is set. That module must import nothing heavy at module level: this
+parser is built for every `fusion-poly` invocation, and numpy must load only after `bench_env.prepare()` has
+pinned the process and set BLAS single-threaded (its report is in `args.environment`).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from types import ModuleType
+
+from fusion_poly_ros import bench_env
+from fusion_poly_ros.errors import UserError
+
+NAME = "bench"
+HELP = "Benchmark the tracking core on deterministic synthetic scenarios (one core, single-threaded BLAS)."
+SCENARIO_NAMES = ("nuscenes", "dense", "sparse")
+NODE_MODULE = "fusion_poly_ros.bench_node"
+
+
+def _node_module() -> ModuleType | None:
+    if importlib.util.find_spec(NODE_MODULE) is None:
+        return None
+    return importlib.import_module(NODE_MODULE)
+
+
+def _count(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a count >= 0, got {text}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Core benchmark options, then those of `bench_node` if that module exists."""
+    parser.add_argument("--scenario", choices=SCENARIO_NAMES, default="nuscenes",
+                        help="nuscenes: ~300 3D dets/sync, ~60 mixed, 6 x ~40 2D boxes; dense: 3x that; "
+                             "sparse: highway, few fast objects (default: %(default)s)")
+    parser.add_argument("--ticks", type=_count, default=400, help="timed ticks, sync and async alternating "
+                                                                   "(default: %(default)s)")
+    parser.add_argument("--warmup", type=_count, default=200, help="untimed ticks first (default: %(default)s)")
+    parser.add_argument("--long", type=_count, default=0, metavar="N",
+                        help="then N more ticks sampling RSS every 500 to measure memory growth (e.g. 10000)")
+    parser.add_argument("--seed", type=int, default=0, help="scenario seed (default: %(default)s)")
+    parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
+    parser.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
+    parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one CPU core")
+    node = _node_module()
+    if node is not None:
+        node.add_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    args.environment = bench_env.prepare(pin=not args.no_pin)     # before numpy is imported below
+    if getattr(args, "node", False):
+        return int(_node_module().run(args) or 0)
+    from fusion_poly_ros.bench import BenchOptions, format_report, run_benchmark, to_json
+    from fusion_poly_ros.core.config import ConfigError
+
+    if args.ticks < 2:
+        raise UserError(f"--ticks must be at least 2, got {args.ticks}")
+    opts = BenchOptions(scenario=args.scenario, ticks=args.ticks, warmup=args.warmup, long_ticks=args.long,
+                        seed=args.seed, config=args.config)
+    try:
+        result = run_benchmark(opts, args.environment)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from exc
+    print(to_json(result) if args.json else format_report(result), file=sys.stdout)
+    return 0

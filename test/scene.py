@@ -8,25 +8,10 @@ import numpy as np
 
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, Tick
+from fusion_poly_ros.nuscenes.geometry import pose_matrix
 
 RIG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "nuscenes_camera_rig_sample.json"
 RIG_FALLBACK = Path("/work/shared/data/nuscenes_camera_rig_sample.json")
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def transform(q, t) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = quat_to_matrix(q)
-    T[:3, 3] = t
-    return T
 
 
 def load_rig() -> list[dict]:
@@ -37,8 +22,8 @@ def load_rig() -> list[dict]:
     for im in images:
         name = im["file_name"].split("/")[1]
         out.append(dict(name=name, K=np.array(im["cam_intrinsic"]), width=im["width"], height=im["height"],
-                        cam2ego=transform(im["cam2ego_rotation"], im["cam2ego_translation"]),
-                        ego2global=transform(im["ego2global_rotation"], im["ego2global_translation"])))
+                        cam2ego=pose_matrix(im["cam2ego_translation"], im["cam2ego_rotation"]),
+                        ego2global=pose_matrix(im["ego2global_translation"], im["ego2global_rotation"])))
     return out
 
 

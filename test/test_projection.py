@@ -7,7 +7,8 @@ import shapely
 
 from fusion_poly_ros.core.geometry import corners
 from fusion_poly_ros.core.projection import clip_hull_bounds, project_boxes, project_points
-from scene import RIG, RIG_FALLBACK, quat_to_matrix
+from scene import RIG, RIG_FALLBACK
+from fusion_poly_ros.nuscenes.geometry import quaternion_matrix as quat_to_matrix
 
 W, H = 1600, 900
 

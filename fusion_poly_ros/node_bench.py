@@ -100,11 +100,6 @@ class LevelResult:
 
 
 # ----------------------------------------------------------------------------- the stream
-def _advance(scene: Scene, t: float) -> None:
-    """Move the scene's objects to stream time t (bench_scenes offers no public stepper)."""
-    scene._advance(t)  # noqa: SLF001
-
-
 def build_stream(seconds: float, lidar_hz: float = 20.0, camera_hz: float = 12.0, odom_hz: float = 100.0,
                  scenario: str = "nuscenes", seed: int = 0) -> Stream:
     """`seconds` of stream time, messages sorted by send time; stamps start at T0."""
@@ -122,7 +117,7 @@ def build_stream(seconds: float, lidar_hz: float = 20.0, camera_hz: float = 12.0
                     [(0.01 + k / camera_hz, 1) for k in range(int(seconds * camera_hz))])
     out, n3, n2 = [], [], []
     for t, kind in events:
-        _advance(scene, t)
+        scene.advance(t)
         if kind == 0:
             dets = scene.detections_3d()
             n3.append(len(dets))

@@ -9,9 +9,10 @@ latency). For each rate factor f the stream is published (pre-serialised bytes) 
 Latency of a tick = arrival of its ~/tracks here - sending of the input that released it (the message that
 completed the tick in the timestamp buffer, or the odometry sample the tick waited for), both on this process's
 clock, so it includes DDS delivery both ways; the node's own figure (its input callback -> publication of
-~/tracks) comes from its /diagnostics. A rate is sustained when every expected tick arrives and the latency
-does not grow over the run (its least-squares slope against wall time stays below 0.05 s/s; a node that falls
-behind by a fraction x of its load grows it by x s/s).
+~/tracks) comes from its /diagnostics. A rate is sustained when every expected tick arrives, the latency does
+not grow over the run (its least-squares slope against wall time stays below 0.05 s/s; a node short of a
+fraction x of the compute it needs grows it by x s/s until DDS history overflows and drops input) and no
+backlog builds up (median latency below two LiDAR periods).
 
 `fusion-poly bench` pins this process to one core (unless --no-pin); the node then gets another core of its own
 when there is one.
@@ -310,6 +311,11 @@ def latency_slope(send_times: list[float], latencies: list[float]) -> float:
     return float(np.polyfit(np.asarray(send_times) - send_times[0], latencies, 1)[0])
 
 
+def keeps_up(all_ticks: bool, slope: float, median_latency_ms: float, lidar_hz: float) -> bool:
+    """Every tick arrived, the latency does not grow, and no backlog: median below two LiDAR periods."""
+    return all_ticks and slope < MAX_SLOPE and median_latency_ms < 2e3 / lidar_hz
+
+
 def _summarise(factor: float, sent: list[float], released: dict[float, int], bench: Bench) -> LevelResult:
     got = {round(stamp, 6): (recv, width) for recv, stamp, width in bench.received}
     lat, widths, send_times = [], [], []
@@ -331,7 +337,8 @@ def _summarise(factor: float, sent: list[float], released: dict[float, int], ben
         e2e_p99_ms=float(np.percentile(lat_ms, 99)), node_p50_ms=float(ticks.get("latency_p50_ms", "nan")),
         node_p99_ms=float(ticks.get("latency_p99_ms", "nan")),
         tracks_mean=float(np.mean(widths)) if widths else 0.0, live_tracks=float(ticks.get("live_tracks", "nan")),
-        latency_slope=slope, sustained=received == len(released) and slope < MAX_SLOPE, drops=drops)
+        latency_slope=slope, sustained=keeps_up(received == len(released), slope, float(np.median(lat_ms)),
+                                                20.0 * factor), drops=drops)
 
 
 # ----------------------------------------------------------------------------- all levels

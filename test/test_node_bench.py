@@ -13,7 +13,7 @@ from msg_adapters import topics as node_topics  # noqa: E402
 
 from fusion_poly_ros import bench_node  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
-from fusion_poly_ros.node_bench import Outgoing, _stamp_and_width, latency_slope, releases  # noqa: E402
+from fusion_poly_ros.node_bench import Outgoing, _stamp_and_width, keeps_up, latency_slope, releases  # noqa: E402
 from fusion_poly_ros.sync import LIDAR  # noqa: E402
 
 CAM = "CAM_FRONT"
@@ -63,6 +63,14 @@ def test_latency_slope_tells_a_backlog_from_jitter():
     assert abs(latency_slope(list(t), list(jitter))) < 1e-3
     assert latency_slope(list(t), list(0.02 + 0.5 * t)) == pytest.approx(0.5)      # load 1.5: 0.5 s/s
     assert latency_slope([1.0, 1.0], [0.1, 0.2]) == float("inf")                     # too few ticks
+
+
+def test_a_rate_is_sustained_without_lost_ticks_growth_or_backlog():
+    assert keeps_up(True, 0.01, 40.0, lidar_hz=20.0)
+    assert not keeps_up(False, 0.01, 40.0, lidar_hz=20.0)            # ticks lost
+    assert not keeps_up(True, 0.2, 40.0, lidar_hz=20.0)              # latency grows
+    assert not keeps_up(True, -0.07, 197.0, lidar_hz=30.0)           # a standing backlog of ~6 ticks
+    assert keeps_up(True, 0.0, 120.0, lidar_hz=5.0)                  # slow input: waits of max_latency are fine
 
 
 def test_options_are_prefixed_and_validated():

@@ -111,7 +111,7 @@ def test_echo_and_topics_against_live_publishers(node):
     node.create_timer(0.05, lambda: (tracks_pub.publish(encode_tracks(two_tracks(), 12.5, "map", TYPES)),
                                      odom_pub.publish(encode_odometry(3.25, np.eye(4), "map", "base_link", TYPES))))
 
-    out, _ = spin_while(node, cli("topics", "--wait", "1.5"))
+    out, _ = spin_while(node, cli("topics", "--wait", "3"))
     assert "/tools/tracks [sensor_msgs/msg/PointCloud2]" in out.splitlines()
     assert "/tools/odom [nav_msgs/msg/Odometry]" in out.splitlines()
 

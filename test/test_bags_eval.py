@@ -24,7 +24,7 @@ def cli_run(tmp_path_factory):
     assert main(["convert", *common, "--det3d", str(data.det3d), "--det2d", str(data.det2d),
                  "--out", str(tmp / "bags")]) == 0
     assert main(["replay", str(tmp / "bags"), "--out", str(tmp / "results.json")]) == 0
-    assert main(["eval", str(tmp / "results.json"), *common, "--out", str(tmp / "eval")]) == 0
+    assert main(["eval", str(tmp / "results.json"), *common, "--out", str(tmp / "eval"), "--jobs", "2"]) == 0
     return tmp
 
 
@@ -40,6 +40,17 @@ def test_devkit_scores_the_tracker_far_above_detections_as_tracks(cli_run, capsy
     assert tracker.overall["ids"] < 0.05 * baseline.summary["tp"] + 20
     table = format_table(tracker)
     assert table.splitlines()[-1].startswith("overall") and "AMOTA" in table
+
+
+def test_classes_in_parallel_give_the_sequential_metrics(cli_run, tmp_path):
+    data = dataset()
+    sequential = evaluate(cli_run / "results.json", data.root, VERSION, SPLIT, tmp_path / "seq")
+    parallel = load_result(cli_run / "eval")
+    def same(summary):     # NaN-safe comparison; the run time differs
+        return json.dumps({k: v for k, v in summary.items() if k != "eval_time"}, sort_keys=True)
+    assert same(sequential.summary) == same(parallel.summary)
+    assert (tmp_path / "seq" / "metrics_details.json").read_text() == \
+        (cli_run / "eval" / "metrics_details.json").read_text()
 
 
 def test_baseline_gives_every_detection_a_fresh_id(tmp_path):
@@ -85,7 +96,7 @@ def test_experiment_switches_follow_the_paper():
 def test_ablation_runs_selected_experiments_on_the_same_bags(tmp_path):
     data = dataset()
     chosen = [e for e in EXPERIMENTS if e.name in ("Exp0", "Exp4")]
-    rows = run_ablation(data.root, VERSION, SPLIT, [data.bags], tmp_path, default_config(), experiments=chosen,
+    rows = run_ablation(data.root, VERSION, SPLIT, [data.bags], tmp_path, default_config(), jobs=2, experiments=chosen,
                         progress=False)
     assert [r.experiment.name for r in rows] == ["Exp0", "Exp4"]
     assert rows[0].ticks["async_ticks"] == 0 < rows[1].ticks["async_ticks"]

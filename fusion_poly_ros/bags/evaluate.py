@@ -42,8 +42,12 @@ def _devkit():
 
 
 def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str,
-             out_dir: str | Path | None = None, verbose: bool = False) -> EvalResult:
-    """Run the devkit's TrackingEval on a submission; write metrics JSONs and a per-class chart to `out_dir`."""
+             out_dir: str | Path | None = None, verbose: bool = False, jobs: int = 1) -> EvalResult:
+    """Run the devkit's TrackingEval on a submission; write metrics JSONs and a per-class chart to `out_dir`.
+
+    With jobs > 1 the per-class accumulation (the expensive part) runs in forked processes; the devkit then
+    aggregates exactly as in a sequential run.
+    """
     config_factory, TrackingEval = _devkit()
     results = Path(results)
     if not results.is_file():
@@ -60,7 +64,7 @@ def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str
             warnings.simplefilter("ignore", FutureWarning)
             warnings.simplefilter("ignore", DeprecationWarning)
             ev = TrackingEval(cfg, str(results), split, str(out), version, str(dataroot), verbose=verbose)
-            metrics, details = ev.evaluate()
+            metrics, details = _evaluate(ev, jobs)
     except AssertionError as exc:
         raise UserError(f"the devkit rejected {results} for {version}/{split}: {exc or 'assertion failed'}"
                         ) from exc
@@ -71,6 +75,59 @@ def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str
     result = _result(summary, out)
     plot_per_class(result, out / CHART_PNG)
     return result
+
+
+_FORKED_EVAL: list = []     # the TrackingEval that forked class workers inherit
+
+
+def _evaluate(ev, jobs: int):
+    """ev.evaluate(), with each class's TrackingEvaluation.accumulate() computed in a pool of `jobs`."""
+    if jobs <= 1:
+        return ev.evaluate()
+    import multiprocessing
+
+    import nuscenes.eval.tracking.evaluate as devkit
+    _FORKED_EVAL[:] = [ev]
+    try:
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(ev.cfg.class_names))) as pool:
+            per_class = dict(zip(ev.cfg.class_names, pool.map(_accumulate_class, ev.cfg.class_names, chunksize=1)))
+    finally:
+        _FORKED_EVAL.clear()
+    original = devkit.TrackingEvaluation
+    devkit.TrackingEvaluation = _Accumulated(per_class)   # evaluate() builds one per class and accumulates it
+    try:
+        return ev.evaluate()
+    finally:
+        devkit.TrackingEvaluation = original
+
+
+def _accumulate_class(class_name: str):
+    from nuscenes.eval.tracking.algo import TrackingEvaluation
+    from nuscenes.eval.tracking.data_classes import TrackingMetricData
+    ev = _FORKED_EVAL[0]
+    cfg = ev.cfg
+    return TrackingEvaluation(ev.tracks_gt, ev.tracks_pred, class_name, cfg.dist_fcn_callable, cfg.dist_th_tp,
+                              cfg.min_recall, num_thresholds=TrackingMetricData.nelem,
+                              metric_worst=cfg.metric_worst, verbose=False, output_dir=ev.output_dir,
+                              render_classes=ev.render_classes).accumulate()
+
+
+class _Accumulated:
+    """Stands in for the devkit's TrackingEvaluation class: returns precomputed per-class metric data."""
+
+    def __init__(self, per_class: Mapping[str, Any]) -> None:
+        self.per_class = per_class
+
+    def __call__(self, tracks_gt, tracks_pred, class_name: str, *args, **kwargs) -> "_Done":
+        return _Done(self.per_class[class_name])
+
+
+@dataclass(frozen=True)
+class _Done:
+    data: Any
+
+    def accumulate(self) -> Any:
+        return self.data
 
 
 def _result(summary: Mapping[str, Any], out: Path | None) -> EvalResult:

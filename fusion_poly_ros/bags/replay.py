@@ -109,7 +109,9 @@ class _BagReplay:
         self.tokens: list[str] = []
         self.keyframes: dict[str, Tracks] = {}
         self.ticks: list[tuple[float, bool, Tracks]] = []
-        self.track_ids: set[int] = set()
+        self.track_ids: set[tuple[int, int]] = set()     # (tracker life, track id)
+        self.tracker_stats: Counter = Counter()     # of earlier tracker lives (a looped bag resets it)
+        self.tracker_timings: Counter = Counter()
 
     def feed(self, m: ReadMessage, role: str, camera: str) -> None:
         try:
@@ -154,6 +156,7 @@ class _BagReplay:
 
     def _tick(self, raw: RawTick) -> None:
         if raw.reset_before:
+            self._keep_tracker_stats()
             self.tracker.reset()
             self.counts["tracker_resets"] += 1
         token = self.token_at.get(self.lidar_log.get(raw.stamp, -1), "") if raw.sync else ""
@@ -162,15 +165,20 @@ class _BagReplay:
             self.counts["ticks_not_built"] += 1
             return
         tracks = self.tracker.step(tick)
-        self.track_ids.update(tracks.id.tolist())
+        life = self.counts["tracker_resets"]
+        self.track_ids.update((life, i) for i in tracks.id.tolist())
         if token:
             self.keyframes[token] = tracks
         if self.settings.keep_ticks:
             self.ticks.append((tick.stamp, tick.sync, tracks))
 
+    def _keep_tracker_stats(self) -> None:
+        self.tracker_stats.update(self.tracker.stats)
+        self.tracker_timings.update(self.tracker.timings)
+
     def result(self, seconds: float) -> BagResult:
-        counts = self.counts
-        stats = self.tracker.stats
+        self._keep_tracker_stats()
+        counts, stats = self.counts, self.tracker_stats
         counts["sync_ticks"] = stats.get("sync_ticks", 0)
         counts["async_ticks"] = stats.get("async_ticks", 0)
         counts["tracks"] = len(self.track_ids)
@@ -180,8 +188,8 @@ class _BagReplay:
         _flatten(counts, "buffer", self.buffer.stats, skip=("accepted", "sync_ticks", "async_ticks"))
         _flatten(counts, "builder", self.builder.stats, skip=("sync_built", "async_built"))
         _flatten(counts, "poses", self.poses.stats, skip=("added", "interpolated"))
-        return BagResult(self.bag, self.tokens, self.keyframes, self.ticks, +counts,
-                         dict(self.tracker.timings), seconds)
+        return BagResult(self.bag, self.tokens, self.keyframes, self.ticks, +counts, dict(self.tracker_timings),
+                         seconds)
 
 
 def _flatten(counts: Counter, prefix: str, stats: Mapping[str, Any], skip: Sequence[str] = ()) -> None:

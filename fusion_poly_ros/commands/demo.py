@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="synthetic scenes (default: the synth command's default)")
     parser.add_argument("--seed", type=int, default=0, help="synthetic data seed (default: 0)")
     parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
-    parser.add_argument("--jobs", type=int, default=1, help="scenes replayed in parallel (processes)")
+    parser.add_argument("--jobs", type=int, default=2, help="processes for replay and evaluation (default: 2)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -13,12 +13,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
     parser.add_argument("--split", default="val", help="evaluation split (default: val)")
     parser.add_argument("--out", default=None, help="output directory (default: <results stem>_eval next to it)")
+    parser.add_argument("--jobs", type=int, default=1, help="classes accumulated in parallel (processes)")
     parser.add_argument("--verbose", action="store_true", help="show the devkit's own output")
 
 
 def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table
-    result = evaluate(args.results, args.dataroot, args.version, args.split, args.out, verbose=args.verbose)
+    result = evaluate(args.results, args.dataroot, args.version, args.split, args.out, verbose=args.verbose,
+                      jobs=args.jobs)
     print(format_table(result))
     print(f"eval: AMOTA {result.overall['amota']:.4f}; wrote {result.out_dir / SUMMARY_JSON} and "
           f"{result.out_dir / CHART_PNG}")

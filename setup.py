@@ -47,6 +47,7 @@ setup(
         "mcap>=1.6,<2",
         "tqdm>=4.60",
         "matplotlib>=3.8,<3.12",
+        "threadpoolctl>=3.1",  # single-threaded BLAS: batched small matrices are ~100x slower with threads
     ],
     extras_require={
         "ros": ROS_REQUIRES,

@@ -10,11 +10,11 @@
       world: map                  # frame of the ego pose; tracks are published in it
       ego: base_link              # vehicle frame
     topics:
-      detections_3d: detections_3d
-      ego_pose: ego_pose
-      detections_2d: "cameras/{camera}/detections_2d"
-      camera_info: "cameras/{camera}/camera_info"
-      extrinsics: "cameras/{camera}/extrinsics"
+      detections_3d: lidar/detections
+      ego_pose: ego/odometry
+      detections_2d: "{camera}/detections"
+      camera_info: "{camera}/camera_info"
+      extrinsics: "{camera}/extrinsics"
     buffer:
       sync_tolerance: 0.05        # s
       async_window: 0.06          # s

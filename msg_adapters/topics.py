@@ -6,8 +6,8 @@ and depth (KEEP_LAST history depth).
 """
 from __future__ import annotations
 
-DETECTIONS_3D = "detections_3d"
-EGO_POSE = "ego_pose"
+DETECTIONS_3D = "lidar/detections"
+EGO_POSE = "ego/odometry"
 TRACKS = "~/tracks"
 MARKERS = "~/markers"
 TRACKS_VISION = "~/tracks_vision"
@@ -17,8 +17,11 @@ POSE_QOS = {"reliability": "reliable", "durability": "volatile", "depth": 100}
 LATCHED_QOS = {"reliability": "reliable", "durability": "transient_local", "depth": 1}
 
 
+CAMERA_TOPIC_SUFFIX = {"detections_2d": "detections", "camera_info": "camera_info", "extrinsics": "extrinsics"}
+
+
 def camera_topic(camera: str, kind: str) -> str:
-    """Per-camera topic: kind is "detections_2d", "camera_info" or "extrinsics" -> "cameras/<camera>/<kind>"."""
-    if kind not in ("detections_2d", "camera_info", "extrinsics"):
+    """Per-camera topic "<camera>/<suffix>"; kind "detections_2d" -> "detections", "camera_info", "extrinsics"."""
+    if kind not in CAMERA_TOPIC_SUFFIX:
         raise ValueError(f"unknown camera topic kind {kind!r}")
-    return f"cameras/{camera}/{kind}"
+    return f"{camera}/{CAMERA_TOPIC_SUFFIX[kind]}"

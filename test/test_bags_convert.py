@@ -51,6 +51,16 @@ def messages_by_topic(bag):
     return out
 
 
+CAMERA_2D_TOPICS = [layout.camera_topic(cam, "detections_2d") for cam in CAMERAS]
+STAMPED_TOPICS = {layout.LIDAR_TOPIC, layout.ODOMETRY_TOPIC, *CAMERA_2D_TOPICS}
+
+
+def test_bag_topics_are_the_node_input_names():
+    names = {m.topic for m in read_messages(bag_of(dataset().tables.scenes[0].name))}
+    per_camera = {f"/{cam}/{kind}" for cam in CAMERAS for kind in ("detections", "camera_info", "extrinsics")}
+    assert names == {"/lidar/detections", "/ego/odometry", "/nuscenes/sample_token", "/nuscenes/gt"} | per_camera
+
+
 def test_one_bag_per_scene_with_every_topic():
     data = dataset()
     assert [b.name for b in find_bags([data.bags])] == [s.name for s in data.tables.scenes]
@@ -73,7 +83,7 @@ def test_log_times_are_header_stamps_and_in_order():
     msgs = list(read_messages(bag_of(scene.name)))
     assert [m.log_time for m in msgs] == sorted(m.log_time for m in msgs)
     for m in msgs:
-        if m.topic == layout.LIDAR_TOPIC or m.topic.endswith("detections_2d") or m.topic == layout.ODOMETRY_TOPIC:
+        if m.topic in STAMPED_TOPICS:
             stamp = m.msg.header.stamp
             assert stamp.sec * 10 ** 9 + stamp.nanosec == m.log_time
 
@@ -144,7 +154,7 @@ def test_missing_keyframe_detections_become_empty_tables(tmp_path):
     lidar = [m for m in read_messages(tmp_path / "bags" / data.tables.scenes[0].name) if m.topic == layout.LIDAR_TOPIC]
     assert len(lidar) == len(data.tables.scenes[0].keyframes)
     assert len(decode_detections3d(lidar[3].msg).dets) == 0 < len(decode_detections3d(lidar[2].msg).dets)
-    assert not any(m.topic.endswith("detections_2d") for m in read_messages(summary.bags[0]))
+    assert not {m.topic for m in read_messages(summary.bags[0])} & set(CAMERA_2D_TOPICS)
 
 
 def test_existing_output_bag_is_an_error(tmp_path):

@@ -30,7 +30,7 @@ def test_stamp_and_width_read_from_the_serialised_track_table():
 
 
 def _msg(at: float, source: str, stamp: float) -> Outgoing:
-    topic = {LIDAR: node_topics.DETECTIONS_3D, "": node_topics.EGO_POSE}.get(source, "cameras/x/detections_2d")
+    topic = {LIDAR: node_topics.DETECTIONS_3D, "": node_topics.EGO_POSE}.get(source, "x/detections")
     return Outgoing(at, topic, b"", source, stamp)
 
 

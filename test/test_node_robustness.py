@@ -78,12 +78,12 @@ class Rig:
             Parameter("buffer.max_latency", value=60.0), Parameter("diagnostics_period", value=0.2)])
         self.peer = rclpy.create_node("robustness_peer", context=ctx)
         p = self.peer
-        self.pub = {"lidar": p.create_publisher(PointCloud2, "/detections_3d", RELIABLE),
-                    "odom": p.create_publisher(Odometry, "/ego_pose", RELIABLE)}
+        self.pub = {"lidar": p.create_publisher(PointCloud2, "/lidar/detections", RELIABLE),
+                    "odom": p.create_publisher(Odometry, "/ego/odometry", RELIABLE)}
         for cam in CAMERAS:
-            self.pub[cam] = p.create_publisher(PointCloud2, f"/cameras/{cam}/detections_2d", RELIABLE)
-            self.pub[f"{cam}/info"] = p.create_publisher(CameraInfo, f"/cameras/{cam}/camera_info", LATCHED)
-            self.pub[f"{cam}/ext"] = p.create_publisher(TransformStamped, f"/cameras/{cam}/extrinsics", LATCHED)
+            self.pub[cam] = p.create_publisher(PointCloud2, f"/{cam}/detections", RELIABLE)
+            self.pub[f"{cam}/info"] = p.create_publisher(CameraInfo, f"/{cam}/camera_info", LATCHED)
+            self.pub[f"{cam}/ext"] = p.create_publisher(TransformStamped, f"/{cam}/extrinsics", LATCHED)
         self.tracks, self.markers, self.diagnostics = [], [], []
         p.create_subscription(PointCloud2, "/fusion_poly/tracks", self.tracks.append, RELIABLE)
         p.create_subscription(MarkerArray, "/fusion_poly/markers", self.markers.append, RELIABLE)
@@ -204,7 +204,7 @@ def _run_phases(rig: Rig) -> None:
     assert ticks["sync_ticks"] == "2" and ticks["tracker_resets"] == "1" and ticks["tracks"] == "1"
     assert float(ticks["latency_p99_ms"]) >= float(ticks["latency_p50_ms"]) > 0
     inputs = status["fusion_poly: inputs"]
-    assert inputs["/detections_3d received"] == "9" and inputs["/ego_pose received"] == "43"
+    assert inputs["/lidar/detections received"] == "9" and inputs["/ego/odometry received"] == "43"
 
 
 @pytest.fixture(scope="module")
@@ -248,7 +248,7 @@ def clouds(draw):
 @given(cloud=clouds(), camera=st.booleans())
 def test_fuzzed_tables_never_escape_the_counters(lone_node, cloud, camera):
     node = lone_node
-    topic = "/cameras/CAM_FRONT/detections_2d" if camera else "/detections_3d"
+    topic = "/CAM_FRONT/detections" if camera else "/lidar/detections"
     key = "camera.CAM_FRONT.decode_error" if camera else "lidar.decode_error"
     before_errors, before = node.drops[key], dict(node.buffer.stats)
     _callback(node, topic)(cloud)

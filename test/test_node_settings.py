@@ -68,8 +68,8 @@ def test_params_file_overrides_reach_the_settings(context, tmp_path):
         np.testing.assert_allclose(s.extrinsics["CAM_FRONT"], expected)        # quaternion normalised
         assert node.registry.get("CAM_FRONT") is None                           # intrinsics still missing
         subscribed = {s.topic_name for s in node.subscriptions}
-        assert "/cameras/CAM_FRONT/extrinsics" not in subscribed and "/cameras/CAM_BACK/extrinsics" in subscribed
-        assert {"/det2d/CAM_FRONT", "/det2d/CAM_BACK", "/detections_3d", "/ego_pose"} <= subscribed
+        assert "/CAM_FRONT/extrinsics" not in subscribed and "/CAM_BACK/extrinsics" in subscribed
+        assert {"/det2d/CAM_FRONT", "/det2d/CAM_BACK", "/lidar/detections", "/ego/odometry"} <= subscribed
         descriptor = node.describe_parameter("buffer.sync_tolerance")
         assert descriptor.read_only and "sync tick" in descriptor.description
     finally:

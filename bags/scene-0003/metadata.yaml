@@ -21,7 +21,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_FRONT/extrinsics
+      name: /CAM_FRONT/extrinsics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -44,7 +44,7 @@ rosbag2_bagfile_information:
         RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_FRONT/camera_info
+      name: /CAM_FRONT/camera_info
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -67,7 +67,7 @@ rosbag2_bagfile_information:
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_FRONT_RIGHT/extrinsics
+      name: /CAM_FRONT_RIGHT/extrinsics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -90,7 +90,7 @@ rosbag2_bagfile_information:
         RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_FRONT_RIGHT/camera_info
+      name: /CAM_FRONT_RIGHT/camera_info
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -113,7 +113,7 @@ rosbag2_bagfile_information:
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_BACK_RIGHT/extrinsics
+      name: /CAM_BACK_RIGHT/extrinsics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -136,7 +136,7 @@ rosbag2_bagfile_information:
         RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_BACK_RIGHT/camera_info
+      name: /CAM_BACK_RIGHT/camera_info
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -159,7 +159,7 @@ rosbag2_bagfile_information:
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_BACK/extrinsics
+      name: /CAM_BACK/extrinsics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
         RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_BACK/camera_info
+      name: /CAM_BACK/camera_info
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -205,7 +205,7 @@ rosbag2_bagfile_information:
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_BACK_LEFT/extrinsics
+      name: /CAM_BACK_LEFT/extrinsics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -228,7 +228,7 @@ rosbag2_bagfile_information:
         RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_BACK_LEFT/camera_info
+      name: /CAM_BACK_LEFT/camera_info
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -251,7 +251,7 @@ rosbag2_bagfile_information:
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_FRONT_LEFT/extrinsics
+      name: /CAM_FRONT_LEFT/extrinsics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -274,7 +274,7 @@ rosbag2_bagfile_information:
         RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206
   - message_count: 1
     topic_metadata:
-      name: /cameras/CAM_FRONT_LEFT/camera_info
+      name: /CAM_FRONT_LEFT/camera_info
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -297,7 +297,7 @@ rosbag2_bagfile_information:
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 527
     topic_metadata:
-      name: /ego_pose
+      name: /ego/odometry
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -366,7 +366,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 41
     topic_metadata:
-      name: /detections_3d
+      name: /lidar/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -389,7 +389,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 81
     topic_metadata:
-      name: /cameras/CAM_FRONT/detections_2d
+      name: /CAM_FRONT/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -412,7 +412,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 81
     topic_metadata:
-      name: /cameras/CAM_FRONT_RIGHT/detections_2d
+      name: /CAM_FRONT_RIGHT/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -435,7 +435,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 81
     topic_metadata:
-      name: /cameras/CAM_BACK_RIGHT/detections_2d
+      name: /CAM_BACK_RIGHT/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -458,7 +458,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 81
     topic_metadata:
-      name: /cameras/CAM_BACK/detections_2d
+      name: /CAM_BACK/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -481,7 +481,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 81
     topic_metadata:
-      name: /cameras/CAM_BACK_LEFT/detections_2d
+      name: /CAM_BACK_LEFT/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -504,7 +504,7 @@ rosbag2_bagfile_information:
         RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
   - message_count: 81
     topic_metadata:
-      name: /cameras/CAM_FRONT_LEFT/detections_2d
+      name: /CAM_FRONT_LEFT/detections
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:

@@ -22,7 +22,7 @@ MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 
 
 def absolute(name: str) -> str:
-    """A node-relative topic name ("detections_3d", "~/tracks") as an absolute bag topic."""
+    """A node-relative topic name ("lidar/detections", "~/tracks") as an absolute bag topic."""
     name = name[2:] if name.startswith("~/") else name
     return name if name.startswith("/") else "/" + name
 

@@ -226,6 +226,8 @@ def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings
         role, camera = topics.role.get(m.topic, ("", ""))
         if role:
             state.feed(m, role, camera)
+        elif m.topic != layout.GT_TOPIC:
+            state.counts[f"unknown_topic[{m.topic}]"] += 1
     state.finish()
     return state.result(time.perf_counter() - t0)
 

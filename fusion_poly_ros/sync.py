@@ -218,7 +218,9 @@ class TimestampBuffer:
                             key=_Msg.key)
         for m in candidates:
             if m.source in members:
+                # the repeat opens the next group; members at its stamp go with it, so stamps stay increasing
                 bound = m.stamp
+                members = {c: x for c, x in members.items() if x.stamp < bound}
                 break
             members[m.source] = m
         latest = max(m.stamp for m in members.values())

@@ -252,3 +252,13 @@ def test_every_accepted_message_is_accounted_for(events):
     s = buf.stats
     assert accepted == s["accepted"]
     assert used + s["superseded"] == accepted
+
+
+def test_repeat_at_a_members_stamp_keeps_tick_stamps_strictly_increasing():
+    # B repeats at A's stamp: A moves to the next group instead of two async ticks sharing stamp 2.85.
+    buf = TimestampBuffer(["A", "B"], max_latency=0.3)
+    for source, stamp in (("A", 2.85), ("B", 2.80), ("B", 2.85)):
+        buf.push(source, stamp, None)
+    ticks = buf.flush()
+    assert [t.stamp for t in ticks] == [2.80, 2.85]
+    assert [sorted(t.cameras) for t in ticks] == [["B"], ["A", "B"]]

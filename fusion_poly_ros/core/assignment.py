@@ -4,6 +4,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .geometry import iou_2d
+
 
 def assign(cost: np.ndarray, row_limit, col_limit=None) -> tuple[np.ndarray, np.ndarray]:
     """Maximum-weight matching with weights (limit - cost): lapjv's `cost_limit` semantics.
@@ -46,3 +48,21 @@ def gated_cost(similarity: np.ndarray, row_label: np.ndarray, col_label: np.ndar
         mask |= ~(distance < max_distance)
     cost[mask] = np.inf
     return cost
+
+
+def match_image_boxes(box2d: np.ndarray, valid: np.ndarray, row_label: np.ndarray, row_limit: np.ndarray,
+                      det_boxes: np.ndarray, det_label: np.ndarray, col_limit: np.ndarray):
+    """`assign` on cost 1 - IoU2D, class-gated, of projected boxes (rows; invalid ones have IoU 0) to 2D
+    detections. The IoU matrix is built for the valid rows only when no limit pair reaches 1, where an
+    invalid row's cost could not be eligible. Returns matched (rows, cols)."""
+    row_limit = np.asarray(row_limit, dtype=np.float64)
+    col_limit = np.asarray(col_limit, dtype=np.float64)
+    if len(row_limit) and len(col_limit) and min(row_limit.max(), col_limit.max()) < 1.0:
+        rows = np.flatnonzero(valid)
+        cost = gated_cost(iou_2d(box2d[rows], det_boxes), row_label[rows], det_label)
+    else:
+        rows = np.arange(len(box2d))
+        cost = gated_cost(iou_2d(box2d, det_boxes, valid), row_label, det_label)
+    r, c = assign(cost, row_limit[rows], col_limit)
+    return rows[r], c
+

@@ -5,9 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import assign, gated_cost
-from .geometry import agiou_3d, agiou_bev, center_distance, iou_2d
-from .projection import project_boxes
+from .assignment import assign, gated_cost, match_image_boxes
+from .geometry import agiou_3d, agiou_bev, center_distance
+from .projection import project_into
 from .types import CameraView, Detections2D, Detections3D
 
 
@@ -58,17 +58,19 @@ def match_2d(track_boxes: np.ndarray, track_label: np.ndarray, track_velocity: n
              cameras: tuple[CameraView, ...], dets2d: tuple[Detections2D, ...], stamp: float,
              limit: np.ndarray, time_shift: bool, integer: bool) -> CameraMatches:
     """Stage 3 and async ticks: project tracks into each camera (at its own stamp) and match by 2D IoU."""
+    if len(track_boxes) == 0 or not cameras:
+        return CameraMatches.empty()
+    boxes = track_boxes
+    if time_shift:                                      # (C, N, 7): each camera sees the tracks at its stamp
+        boxes = np.repeat(track_boxes[None], len(cameras), axis=0)
+        boxes[:, :, :2] += track_velocity * np.array([cam.stamp - stamp for cam in cameras])[:, None, None]
+    box2d, valid = project_into(boxes, cameras, integer)
     out = []
-    for c, (cam, d2) in enumerate(zip(cameras, dets2d)):
-        if len(d2) == 0 or len(track_boxes) == 0:
+    for c, d2 in enumerate(dets2d):
+        if len(d2) == 0:
             continue
-        boxes = track_boxes
-        if time_shift and cam.stamp != stamp:
-            boxes = track_boxes.copy()
-            boxes[:, :2] += track_velocity * (cam.stamp - stamp)
-        box2d, valid = project_boxes(boxes, cam.K, cam.world_to_cam, cam.width, cam.height, integer)
-        cost = gated_cost(iou_2d(box2d, d2.boxes, valid), track_label, d2.label)
-        rows, cols = assign(cost, limit[track_label], limit[d2.label])
+        rows, cols = match_image_boxes(box2d[c], valid[c], track_label, limit[track_label], d2.boxes, d2.label,
+                                       limit[d2.label])
         out.append((rows, np.full_like(rows, c), cols, d2.score[cols]))
     if not out:
         return CameraMatches.empty()

@@ -1,9 +1,12 @@
 """GAAM: refine mixed 3D detections so their projection agrees with the matched 2D box.
 
 Per box the residuals are [1 - IoU2D(d, P(B)), (B - B0) / sigma]: the Gaussian prior keeps B near its
-LiDAR estimate B0 (sigma: position in m, size relative, yaw in rad). All of a tick's mixed detections are solved at once, either by our batched Levenberg-Marquardt
-(`lm`: per-box damping, forward-difference Jacobians evaluated for every box together) or by scipy's
-trust-region-reflective solver on one problem with a block-diagonal Jacobian sparsity (`trf`, as the paper).
+LiDAR estimate B0 (sigma: position in m, size relative, yaw in rad). All of a tick's mixed detections are
+solved at once, either by our batched Levenberg-Marquardt (`lm`: per-box damping and stopping; image
+Jacobians analytic for the centre-only state, also where the image border clips the box, and forward
+differences otherwise) or by scipy's trust-region-reflective solver on one problem with a block-diagonal
+Jacobian sparsity (`trf`, as the paper). Every box is projected into its own camera, all boxes in one
+vectorised pass.
 """
 from __future__ import annotations
 
@@ -14,11 +17,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from .geometry import iou_2d_pairs, iou_3d_pairs
-from .projection import project_boxes
+from .geometry import corners, iou_2d_pairs
+from .projection import BOX_EDGES, clip_candidates, project_boxes_multi
 from .types import CameraView, Detections3D
 
 STATE_COLUMNS = {"xyz": np.array([0, 1, 2]), "full": np.array([0, 1, 2, 3, 4, 5, 6])}
+_COORD = np.array([0, 1, 0, 1])          # coordinate (u or v) of each image-box bound
 
 
 @dataclass(frozen=True)
@@ -35,25 +39,45 @@ class GaamSettings:
 
 
 class _Problem:
-    """Residuals of all mixed boxes of one tick, grouped by their camera."""
+    """Residuals of all mixed boxes of one tick; every box is projected into its own camera."""
 
     def __init__(self, boxes0, targets, cam_index, cameras, settings: GaamSettings):
         self.b0, self.targets, self.settings = boxes0, targets, settings
         self.cols = STATE_COLUMNS[settings.state]
-        self.groups = [(cameras[c], np.flatnonzero(cam_index == c)) for c in np.unique(cam_index)]
+        views = [cameras[c] for c in cam_index]
+        self.K = np.array([v.K for v in views]).reshape(-1, 3, 3)
+        self.T = np.array([v.world_to_cam for v in views]).reshape(-1, 4, 4)
+        self.size = np.array([(v.width, v.height) for v in views], dtype=np.float64).reshape(-1, 2)
+        # centre-only states with exact bounds: the corners move rigidly and the image Jacobian is analytic
+        self.analytic = (settings.state == "xyz" and not settings.integer_projection
+                         and bool(np.all(self.K[:, 2] == [0.0, 0.0, 1.0])))
+        if self.analytic:
+            R, t = self.T[:, :3, :3], self.T[:, :3, 3]
+            self.KR = self.K @ R                                                       # (K, 3, 3)
+            self.base = np.einsum("nij,nj->ni", self.KR, boxes0[:, :3]) + np.einsum("nij,nj->ni", self.K, t)
+            local = corners(boxes0) - boxes0[:, None, :3]                              # (K, 8, 3)
+            self.corner_pix = self.KR @ np.swapaxes(local, 1, 2)                       # (K, 3, 8)
+            self.target_area = (targets[:, 2] - targets[:, 0]) * (targets[:, 3] - targets[:, 1])
+            self.bound_rows = (self.KR[:, _COORD], self.KR[:, None, 2], np.arange(len(boxes0))[:, None])
 
-    def boxes(self, x: np.ndarray) -> np.ndarray:
-        b = self.b0.copy()
+    def boxes(self, x: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        b = (self.b0 if idx is None else self.b0[idx]).copy()
         b[:, self.cols] += x.reshape(len(b), len(self.cols))
         return b
 
-    def iou2d(self, b: np.ndarray) -> np.ndarray:
-        iou = np.zeros(len(b))
-        for cam, idx in self.groups:
-            box2d, valid = project_boxes(b[idx], cam.K, cam.world_to_cam, cam.width, cam.height,
-                                         self.settings.integer_projection)
-            iou[idx] = np.where(valid, iou_2d_pairs(box2d, self.targets[idx]), -1.0)   # -1: residual 2
-        return iou
+    def iou2d(self, b: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """IoU of boxes b (one per row of `idx`, default all) with their targets; -1 where not projectable."""
+        idx = np.arange(len(self.b0)) if idx is None else idx
+        box2d, valid = project_boxes_multi(b[:, None], self.K[idx], self.T[idx], self.size[idx, 0],
+                                           self.size[idx, 1], self.settings.integer_projection)
+        return np.where(valid[:, 0], iou_2d_pairs(box2d[:, 0], self.targets[idx]), -1.0)   # -1: residual 2
+
+    def image_iou(self, b: np.ndarray) -> np.ndarray:
+        """IoU of every box b (K, 7) with its target, -1 where not projectable (as `iou2d`)."""
+        if not self.analytic:
+            return self.iou2d(b)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 1.0 - self.linearise(b[:, :3] - self.b0[:, :3], np.ones(len(b), dtype=bool))[0]
 
     def prior_scale(self) -> np.ndarray:
         """(K, d) prior standard deviations of the optimised columns."""
@@ -69,8 +93,87 @@ class _Problem:
         x = x.reshape(len(self.b0), len(self.cols))
         return np.concatenate([self.image_residual(x)[:, None], x / self.prior_scale()], axis=1).ravel()
 
-    def image_residual(self, x: np.ndarray) -> np.ndarray:
-        return 1.0 - self.iou2d(self.boxes(x))
+    def image_residual(self, x: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        return 1.0 - self.iou2d(self.boxes(x, idx), idx)
+
+    def linearise(self, x: np.ndarray, running: np.ndarray, step: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+        """Image residuals (K,) at states x (K, d) and their Jacobians (K, d), exact for the `running` rows
+        (the others are skipped or approximate): analytic for centre-only states, else forward differences
+        (all running rows and columns in one projection)."""
+        if self.analytic:
+            pix = (self.base + (self.KR @ x[..., None])[..., 0])[:, :, None] + self.corner_pix
+            box, valid, dbox = _clipped_bounds(pix, self.KR, self.bound_rows, self.size, running)
+            iou, grad = _iou_and_gradient(box, self.targets, self.target_area)
+            grad = np.where(valid[:, None], grad, 0.0)[:, None]
+            return np.where(valid, 1.0 - iou, 2.0), -(grad @ dbox)[:, 0]
+        r, J = np.zeros(len(x)), np.zeros(x.shape)
+        idx = np.flatnonzero(running)
+        m, d = len(idx), x.shape[1]
+        xs = np.concatenate([x[idx, None], x[idx, None] + step * np.eye(d)], axis=1)   # (m, 1 + d, d)
+        rs = self.image_residual(xs.reshape(-1, d), np.repeat(idx, d + 1)).reshape(m, d + 1)
+        r[idx], J[idx] = rs[:, 0], (rs[:, 1:] - rs[:, :1]) / step
+        return r, J
+
+
+def _clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np.ndarray, exact: np.ndarray):
+    """Image boxes of hull(corners) ∩ image for homogeneous corner pixels pix (m, 3, 8), as
+    `project_boxes` (valid only if every corner has positive depth), and the derivatives of the bounds
+    w.r.t. the box centre (m, 4, 3): a corner's pixel moves by (KR[row] - u KR[2]) / depth per metre.
+    bound_rows: KR[:, _COORD], KR[:, None, 2] and the row numbers (m, 1). Rows crossing the image border are
+    clipped by `_cut_bounds` only where `exact` (the others keep their corners' bounds). Call under
+    np.errstate(divide="ignore", invalid="ignore"): rows behind the camera give garbage, and are not valid.
+    """
+    KR_bound, KR_depth, rows = bound_rows
+    depth = pix[:, 2]                                                          # (m, 8): K[2] = [0, 0, 1]
+    front = (depth > 0).all(axis=1)
+    uv = pix[:, :2] / depth[:, None]                                           # (m, 2, 8)
+    at = np.concatenate([uv.argmin(axis=2), uv.argmax(axis=2)], axis=1)        # (m, 4) extreme corners
+    box = uv[rows, _COORD, at]
+    dbox = (KR_bound - box[..., None] * KR_depth) / depth[rows, at][..., None]
+    low, high = box[:, :2], box[:, 2:]
+    inside = front & ((low >= 0) & (high <= size)).all(axis=1)
+    cut = np.flatnonzero(front & ~inside & exact & ((low <= size) & (high >= 0)).all(axis=1))
+    valid = inside
+    if len(cut):
+        box[cut], valid[cut], dbox[cut] = _cut_bounds(uv[cut], depth[cut], KR[cut], size[cut])
+    return box, valid, dbox
+
+
+def _cut_bounds(uv: np.ndarray, depth: np.ndarray, KR: np.ndarray, size: np.ndarray):
+    """`_clipped_bounds` for boxes crossing the image border, exactly as projection.clip_hull_bounds: each
+    bound is the extreme of the clip's candidate vertices (`clip_candidates`), differentiated as the corner
+    it is, as a crossing moving along its box edge, or fixed (an image edge)."""
+    m, s = len(uv), len(BOX_EDGES)
+    values, keep, t, d = clip_candidates(uv, size, BOX_EDGES)
+    duv = (KR[:, :2, None, :] - uv[..., None] * KR[:, None, None, 2]) / depth[:, None, :, None]   # (m, 2, 8, 3)
+    dp = duv[:, :, BOX_EDGES[:, 0]]                                            # (m, 2, S, 3)
+    dd = duv[:, :, BOX_EDGES[:, 1]] - dp
+    dt = -(dp[:, :, None] + t[..., None] * dd[:, :, None]) / np.where(d != 0, d, 1.0)[:, :, None, :, None]
+    dother = dp[:, ::-1, None] + dt * d[:, ::-1, None, :, None] + t[..., None] * dd[:, ::-1, None]
+    derivs = np.concatenate([duv, np.zeros((m, 2, 2, 3)), dother[:, ::-1].reshape(m, 2, 2 * s, 3)], axis=2)
+    at = np.concatenate([np.where(keep, values, np.inf).argmin(axis=2),
+                         np.where(keep, values, -np.inf).argmax(axis=2)], axis=1)   # (m, 4)
+    rows = np.arange(m)[:, None]
+    return values[rows, _COORD, at], keep[:, 0].any(axis=1), derivs[rows, _COORD, at]
+
+
+def _iou_and_gradient(a: np.ndarray, b: np.ndarray, area_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """IoU (m,) of image boxes a, b [x1, y1, x2, y2] (0 for empty unions, as geometry.iou_2d_pairs) and
+    d IoU / d a (m, 4) (one-sided where an edge ties); area_b: the areas of b."""
+    lo, hi = np.maximum(a[:, :2], b[:, :2]), np.minimum(a[:, 2:], b[:, 2:])
+    raw = hi - lo                                                              # (m, 2) overlap width, height
+    side = np.maximum(raw, 0.0)
+    inter = side[:, 0] * side[:, 1]
+    size_a = a[:, 2:] - a[:, :2]
+    union = size_a[:, 0] * size_a[:, 1] + area_b - inter
+    ok = union > 0
+    safe = np.where(ok, union, 1.0)
+    # d inter / d a: moving an edge of a changes the overlap only if that edge bounds it
+    cross = side[:, ::-1] * (raw > 0).all(axis=1, keepdims=True)               # (m, 2): height for x, width for y
+    d_inter = np.concatenate([-cross * (a[:, :2] > b[:, :2]), cross * (a[:, 2:] < b[:, 2:])], axis=1)
+    d_area = np.concatenate([-size_a[:, ::-1], size_a[:, ::-1]], axis=1)
+    grad = (d_inter * (safe + inter)[:, None] - inter[:, None] * d_area) / (safe * safe)[:, None]
+    return np.where(ok, inter / safe, 0.0), grad * ok[:, None]
 
 
 def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras: tuple[CameraView, ...],
@@ -103,36 +206,42 @@ def _solve_trf(prob: _Problem, k: int, d: int, max_nfev: int) -> np.ndarray:
     return sol.x
 
 
-def _solve_lm(prob: _Problem, k: int, d: int, max_nfev: int, step: float = 1e-4) -> np.ndarray:
+def _solve_lm(prob: _Problem, k: int, d: int, max_nfev: int) -> np.ndarray:
     """Batched Levenberg-Marquardt: one damped (d, d) normal system per box, all solved together.
 
-    The image residual's Jacobian is a forward difference taken for every box at once (d evaluations);
-    the prior's is the constant diagonal 1 / sigma.
+    Each box stops on its own (step below 1e-4 or damping above 1e6); stopped boxes keep their state and
+    are no longer evaluated exactly. One projection per iteration gives the residuals and image Jacobians
+    (see `_Problem.linearise`); the prior's Jacobian is the constant diagonal 1 / sigma. The iteration budget
+    is that of forward differences, max_nfev / (d + 1).
     """
+    with np.errstate(divide="ignore", invalid="ignore"):      # rows behind the camera are masked out
+        return _lm_iterations(prob, k, d, max(1, max_nfev // (d + 1))).ravel()
+
+
+def _lm_iterations(prob: _Problem, k: int, d: int, iterations: int) -> np.ndarray:
+    """The loop of `_solve_lm`: (k, d) state offsets after at most `iterations` steps."""
     x = np.zeros((k, d))
-    inv_sigma = 1.0 / prob.prior_scale()
-    r = prob.image_residual(x)
-    cost = r * r + ((x * inv_sigma) ** 2).sum(1)
+    w2 = prob.prior_scale() ** -2.0
+    running = np.ones(k, dtype=bool)
+    r, J = prob.linearise(x, running)
+    cost = r * r
     lam = np.full(k, 1e-3)
     eye = np.eye(d)
-    for _ in range(max(1, max_nfev // (d + 1))):
-        J = np.empty((k, d))
-        for j in range(d):
-            xp = x.copy()
-            xp[:, j] += step
-            J[:, j] = (prob.image_residual(xp) - r) / step
-        A = J[:, :, None] * J[:, None, :] + eye * inv_sigma[:, None, :] ** 2
-        g = J * r[:, None] + x * inv_sigma ** 2
+    for _ in range(iterations):
+        A = J[:, :, None] * J[:, None, :] + eye * w2[:, None, :]
+        g = J * r[:, None] + x * w2
         delta = -np.linalg.solve(A + lam[:, None, None] * (A * eye), g[..., None])[..., 0]
         x_new = x + delta
-        r_new = prob.image_residual(x_new)
-        cost_new = r_new * r_new + ((x_new * inv_sigma) ** 2).sum(1)
-        better = cost_new < cost
-        x[better], r[better], cost[better] = x_new[better], r_new[better], cost_new[better]
-        lam = np.where(better, lam / 3.0, lam * 4.0)
-        if np.all((np.abs(delta).max(1) < 1e-4) | (lam > 1e6)):
+        r_new, J_new = prob.linearise(x_new, running)
+        cost_new = r_new * r_new + (x_new * x_new * w2).sum(1)
+        better = running & (cost_new < cost)
+        x, J = np.where(better[:, None], x_new, x), np.where(better[:, None], J_new, J)
+        r, cost = np.where(better, r_new, r), np.where(better, cost_new, cost)
+        lam = np.where(running, np.where(better, lam / 3.0, lam * 4.0), lam)
+        running &= (np.abs(delta).max(1) >= 1e-4) & (lam <= 1e6)
+        if not running.any():
             break
-    return x.ravel()
+    return x
 
 
 def _accept(prob: _Problem, refined: np.ndarray, settings: GaamSettings) -> np.ndarray:
@@ -143,6 +252,6 @@ def _accept(prob: _Problem, refined: np.ndarray, settings: GaamSettings) -> np.n
     rel = np.abs(refined[:, 3:6] / b0[:, 3:6] - 1.0).max(axis=1)
     ok &= rel <= settings.max_rel_size_change
     safe = np.where(ok[:, None], refined, b0)
-    iou = prob.iou2d(safe)
-    ok &= (iou > 0) & (iou >= prob.iou2d(b0) - 1e-12)     # an invalid or disjoint projection is no evidence
+    iou = prob.image_iou(safe)
+    ok &= (iou > 0) & (iou >= prob.image_iou(b0) - 1e-12)     # an invalid or disjoint projection is no evidence
     return ok

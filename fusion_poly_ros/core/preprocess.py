@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import assign, gated_cost
+from .assignment import match_image_boxes
 from .config import ClassParams
-from .geometry import agiou_bev, center_distance, iou_2d, iou_bev_pairs
-from .projection import project_boxes
+from .geometry import agiou_bev, center_distance, iou_bev_pairs
+from .projection import project_into
 from .types import CLASSES, CameraView, Detections2D, Detections3D
 
 
@@ -64,14 +64,14 @@ def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParam
     """Per camera, match projected 3D boxes to 2D boxes by IoU (per-class cost limits); group the results."""
     pairs = []                                          # (det, camera, det2d) per match
     pure2d = []
+    box2d, valid = project_into(dets.boxes, cameras, integer_projection)     # (C, N, 4), (C, N)
     for c, cam in enumerate(cameras):
         d2 = cam.dets
         if len(d2) == 0 or len(dets) == 0:
             pure2d.append(d2)
             continue
-        box2d, valid = project_boxes(dets.boxes, cam.K, cam.world_to_cam, cam.width, cam.height, integer_projection)
-        cost = gated_cost(iou_2d(box2d, d2.boxes, valid), dets.label, d2.label)
-        rows, cols = assign(cost, params.fusion_thre[dets.label], params.fusion_thre[d2.label])
+        rows, cols = match_image_boxes(box2d[c], valid[c], dets.label, params.fusion_thre[dets.label], d2.boxes,
+                                       d2.label, params.fusion_thre[d2.label])
         order = np.lexsort((rows, dets.label[rows]))    # class order, then 3D index, as the reference
         rows, cols = rows[order], cols[order]
         pairs.append(np.stack([rows, np.full_like(rows, c), cols], axis=1))

@@ -5,8 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import assign, gated_cost, match_image_boxes
-from .geometry import agiou_3d, agiou_bev, center_distance
+from .assignment import assign, match_image_boxes
+from .geometry import agiou_3d_pairs, agiou_bev_pairs, center_distance
 from .projection import project_into
 from .types import CameraView, Detections2D, Detections3D
 
@@ -32,16 +32,18 @@ class CameraMatches:
         return out
 
 
-def similarity_3d(dets: np.ndarray, det_label: np.ndarray, tracks: np.ndarray,
-                  metric: tuple[str, ...]) -> np.ndarray:
-    """(N, M) A-gIoU with each detection row's class metric (3D, or BEV e.g. for buses)."""
-    sim = np.full((len(dets), len(tracks)), -np.inf)
-    uses = np.array([metric[c] for c in range(len(metric))])[det_label] if len(det_label) else np.zeros(0, str)
-    for name, fn in (("agiou_3d", agiou_3d), ("agiou_bev", agiou_bev)):
-        rows = np.flatnonzero(uses == name)
-        if len(rows) and len(tracks):
-            sim[rows] = fn(dets[rows], tracks)
-    return sim
+def gated_cost_3d(dets: np.ndarray, det_label: np.ndarray, tracks: np.ndarray, track_label: np.ndarray,
+                  metric: tuple[str, ...], gate: float) -> np.ndarray:
+    """(N, M) cost 1 - A-gIoU (each detection row's class metric: 3D, or BEV e.g. for buses) for same-class
+    pairs with centres closer than `gate`, +inf elsewhere; the similarity is computed for those pairs only."""
+    cost = np.full((len(dets), len(tracks)), np.inf)
+    i, j = np.nonzero((det_label[:, None] == track_label[None, :]) & (center_distance(dets, tracks) < gate))
+    uses = np.array(metric)[det_label[i]]
+    for name, fn in (("agiou_3d", agiou_3d_pairs), ("agiou_bev", agiou_bev_pairs)):
+        pick = uses == name
+        if pick.any():
+            cost[i[pick], j[pick]] = 1.0 - fn(dets[i[pick]], tracks[j[pick]])
+    return cost
 
 
 def match_3d(dets: Detections3D, track_boxes: np.ndarray, track_label: np.ndarray, limit: np.ndarray,
@@ -49,8 +51,7 @@ def match_3d(dets: Detections3D, track_boxes: np.ndarray, track_label: np.ndarra
     """Stage 1/2: per-class cost limits on 1 - A-gIoU, class and centre-distance gates."""
     if len(dets) == 0 or len(track_boxes) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    sim = similarity_3d(dets.boxes, dets.label, track_boxes, metric)
-    cost = gated_cost(sim, dets.label, track_label, center_distance(dets.boxes, track_boxes), gate)
+    cost = gated_cost_3d(dets.boxes, dets.label, track_boxes, track_label, metric, gate)
     return assign(cost, limit[dets.label], limit[track_label])
 
 

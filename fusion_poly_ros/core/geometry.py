@@ -47,9 +47,8 @@ def footprint_aabb(boxes: np.ndarray) -> np.ndarray:
     return np.stack([b[:, 0] - ex, b[:, 1] - ey, b[:, 0] + ex, b[:, 1] + ey], axis=1)
 
 
-def _aabb_terms(a: np.ndarray, b: np.ndarray):
-    """Pairwise intersection, each area and enclosing area of two AABB sets."""
-    ra, rb = footprint_aabb(a)[:, None, :], footprint_aabb(b)[None, :, :]
+def _aabb_terms(ra: np.ndarray, rb: np.ndarray):
+    """Intersection, each area and enclosing area of broadcastable AABB arrays (..., 4)."""
     iw = np.clip(np.minimum(ra[..., 2], rb[..., 2]) - np.maximum(ra[..., 0], rb[..., 0]), 0, None)
     ih = np.clip(np.minimum(ra[..., 3], rb[..., 3]) - np.maximum(ra[..., 1], rb[..., 1]), 0, None)
     area_a = (ra[..., 2] - ra[..., 0]) * (ra[..., 3] - ra[..., 1])
@@ -59,26 +58,47 @@ def _aabb_terms(a: np.ndarray, b: np.ndarray):
     return iw * ih, area_a, area_b, cw * ch
 
 
-def agiou_bev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N, M) A-gIoU in BEV on the footprints' axis-aligned rectangles: I/U - (C - U)/C."""
-    inter, area_a, area_b, enc = _aabb_terms(a, b)
+def _agiou_bev(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    inter, area_a, area_b, enc = _aabb_terms(ra, rb)
     union = area_a + area_b - inter
     return inter / union - (enc - union) / enc
+
+
+def _agiou_3d(ra: np.ndarray, rb: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """ra, rb: footprint AABBs; a, b: the boxes (..., 7), all broadcastable against each other."""
+    inter, area_a, area_b, enc = _aabb_terms(ra, rb)
+    top = np.minimum(a[..., 2] + a[..., 5] / 2, b[..., 2] + b[..., 5] / 2)
+    bottom = np.maximum(a[..., 2] - a[..., 5] / 2, b[..., 2] - b[..., 5] / 2)
+    span = (np.maximum(a[..., 2] + a[..., 5] / 2, b[..., 2] + b[..., 5] / 2)
+            - np.minimum(a[..., 2] - a[..., 5] / 2, b[..., 2] - b[..., 5] / 2))
+    inter_v = inter * np.clip(top - bottom, 0, None)
+    union_v = area_a * a[..., 5] + area_b * b[..., 5] - inter_v
+    enc_v = enc * span
+    return inter_v / union_v - (enc_v - union_v) / enc_v
+
+
+def agiou_bev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, M) A-gIoU in BEV on the footprints' axis-aligned rectangles: I/U - (C - U)/C."""
+    return _agiou_bev(footprint_aabb(a)[:, None, :], footprint_aabb(b)[None, :, :])
+
+
+def agiou_bev_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) `agiou_bev` of paired boxes a[k], b[k]."""
+    return _agiou_bev(footprint_aabb(a), footprint_aabb(b))
 
 
 def agiou_3d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(N, M) A-gIoU in 3D: the BEV rectangles times the height overlap / union."""
     a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    inter, area_a, area_b, enc = _aabb_terms(a, b)
-    top = np.minimum(a[:, None, 2] + a[:, None, 5] / 2, b[None, :, 2] + b[None, :, 5] / 2)
-    bottom = np.maximum(a[:, None, 2] - a[:, None, 5] / 2, b[None, :, 2] - b[None, :, 5] / 2)
-    span = (np.maximum(a[:, None, 2] + a[:, None, 5] / 2, b[None, :, 2] + b[None, :, 5] / 2)
-            - np.minimum(a[:, None, 2] - a[:, None, 5] / 2, b[None, :, 2] - b[None, :, 5] / 2))
-    inter_v = inter * np.clip(top - bottom, 0, None)
-    union_v = area_a * a[:, None, 5] + area_b * b[None, :, 5] - inter_v
-    enc_v = enc * span
-    return inter_v / union_v - (enc_v - union_v) / enc_v
+    return _agiou_3d(footprint_aabb(a)[:, None, :], footprint_aabb(b)[None, :, :], a[:, None, :], b[None, :, :])
+
+
+def agiou_3d_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) `agiou_3d` of paired boxes a[k], b[k]."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
+    return _agiou_3d(footprint_aabb(a), footprint_aabb(b), a, b)
 
 
 def _polygons(boxes: np.ndarray) -> np.ndarray:

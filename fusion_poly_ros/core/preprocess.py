@@ -8,7 +8,7 @@ import numpy as np
 
 from .assignment import match_image_boxes
 from .config import ClassParams
-from .geometry import agiou_bev, center_distance, iou_bev_pairs
+from .geometry import agiou_bev_pairs, center_distance, iou_bev_pairs
 from .projection import project_into
 from .types import CLASSES, CameraView, Detections2D, Detections3D
 
@@ -132,12 +132,9 @@ def _suppression(boxes: np.ndarray, metric: str, thre: float, gate: float) -> np
     """(n, n) bool: row i suppresses column j (j ranked after i, within the gate, similarity > thre)."""
     n = len(boxes)
     near = np.triu(center_distance(boxes, boxes) < gate, k=1)
+    i, j = np.nonzero(near)
     sim = np.zeros((n, n))
-    if metric == "agiou_bev":
-        sim = agiou_bev(boxes, boxes)
-    else:
-        i, j = np.nonzero(near)
-        sim[i, j] = iou_bev_pairs(boxes[i], boxes[j])
+    sim[i, j] = (agiou_bev_pairs if metric == "agiou_bev" else iou_bev_pairs)(boxes[i], boxes[j])
     return near & (sim > thre)
 
 

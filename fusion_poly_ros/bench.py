@@ -41,10 +41,11 @@ class BenchOptions:
 
 @dataclass
 class _Samples:
-    """Per timed tick: kind, wall time and per-stage time (ms)."""
+    """Per timed tick: kind, wall and CPU time of this thread, and per-stage wall time (ms)."""
 
     sync: list[bool]
     wall: list[float]
+    cpu: list[float]
     stages: dict[str, list[float]]
 
 
@@ -77,6 +78,8 @@ def run_benchmark(opts: BenchOptions, environment: dict | None = None, progress:
         "timed_ticks": {"sync": int(sum(samples.sync)), "async": int(len(samples.sync) - sum(samples.sync))},
         "sync_ms": _summary([w for w, s in zip(samples.wall, samples.sync) if s]),
         "async_ms": _summary([w for w, s in zip(samples.wall, samples.sync) if not s]),
+        "sync_cpu_ms": _summary([c for c, s in zip(samples.cpu, samples.sync) if s]),
+        "async_cpu_ms": _summary([c for c, s in zip(samples.cpu, samples.sync) if not s]),
         "ticks_per_s": len(samples.wall) / (sum(samples.wall) / 1e3),
         "stages_ms": _stage_table(samples),
         "scene": scene_stats,
@@ -94,17 +97,18 @@ def _run_untimed(tracker: FusionPolyTracker, stream, n: int, bar) -> None:
 
 
 def _run_timed(tracker: FusionPolyTracker, stream, n: int, bar) -> tuple[_Samples, dict]:
-    samples = _Samples([], [], {k: [] for k in STAGES})
+    samples = _Samples([], [], [], {k: [] for k in STAGES})
     inputs: dict[str, list] = {"dets3d": [], "dets2d": [], "tracks": []}
     timings = tracker.timings
     for _ in range(n):
         tick = next(stream)
         before = {k: timings.get(k, 0.0) for k in STAGES}
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         tracker.step(tick)
-        wall = (time.perf_counter() - t0) * 1e3
+        wall, cpu = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
         samples.sync.append(tick.sync)
         samples.wall.append(wall)
+        samples.cpu.append(cpu)
         for k in STAGES:
             samples.stages[k].append(timings.get(k, 0.0) - before[k])
         if tick.sync:
@@ -230,12 +234,14 @@ def format_report(result: dict) -> str:
         "",
         f"  {'per tick (ms)':<16}{'median':>9}{'p99':>9}{'mean':>9}{'max':>9}",
     ]
-    for label, key in (("sync", "sync_ms"), ("async", "async_ms")):
+    for label, key in (("sync", "sync_ms"), ("async", "async_ms"), ("sync, CPU time", "sync_cpu_ms"),
+                       ("async, CPU time", "async_cpu_ms")):
         s = result[key]
         lines.append(f"  {label:<16}{_f(s['median']):>9}{_f(s['p99']):>9}{_f(s['mean']):>9}{_f(s['max']):>9}")
     lines += [f"  ticks/s {result['ticks_per_s']:.1f}   peak RSS {result['peak_rss_mb']:.1f} MB", "",
               f"  {'stage (ms)':<16}{'sync med':>9}{'sync p99':>9}{'async med':>10}{'async p99':>10}{'share':>8}"]
-    for name, row in result["stages_ms"].items():
+    for name in (*STAGES, "other"):
+        row = result["stages_ms"][name]
         s, a = row["sync"], row["async"]
         lines.append(f"  {name:<16}{_f(s['median']):>9}{_f(s['p99']):>9}{_f(a['median']):>10}{_f(a['p99']):>10}"
                      f"{100 * row['share']:>7.1f}%")

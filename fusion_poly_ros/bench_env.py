@@ -39,18 +39,18 @@ def thread_pools() -> list[str] | None:
     return sorted({f"{p['internal_api']}={p['num_threads']}" for p in threadpool_info()})
 
 
-def pin_cpu(enabled: bool = True) -> int | None:
-    """Pin this process to one core (CPU 0 if allowed, else the lowest allowed); None if not pinned."""
+def pin_cpu(enabled: bool = True, cpu: int = 0) -> int | None:
+    """Pin this process to one core (`cpu` if allowed, else the lowest allowed); None if not pinned."""
     if not enabled or not hasattr(os, "sched_setaffinity"):
         return None
     allowed = os.sched_getaffinity(0)
-    cpu = 0 if 0 in allowed else min(allowed)
+    cpu = cpu if cpu in allowed else min(allowed)
     os.sched_setaffinity(0, {cpu})
     return cpu
 
 
-def prepare(pin: bool = True) -> dict:
+def prepare(pin: bool = True, cpu: int = 0) -> dict:
     """Pin and limit threads; returns {'pinned_cpu', 'cpus_available', 'threads'} for the report."""
     available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    cpu = pin_cpu(pin)
-    return {"pinned_cpu": cpu, "cpus_available": available, "threads": limit_threads()}
+    pinned = pin_cpu(pin, cpu)
+    return {"pinned_cpu": pinned, "cpus_available": available, "threads": limit_threads()}

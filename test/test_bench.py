@@ -35,8 +35,8 @@ def _check_summary(s: dict, n: int) -> None:
 def _check_report(r: dict, sync: int, async_: int) -> None:
     assert r["benchmark"] == "core"
     assert r["timed_ticks"] == {"sync": sync, "async": async_}
-    _check_summary(r["sync_ms"], sync)
-    _check_summary(r["async_ms"], async_)
+    for key, n in (("sync_ms", sync), ("async_ms", async_), ("sync_cpu_ms", sync), ("async_cpu_ms", async_)):
+        _check_summary(r[key], n)
     assert r["ticks_per_s"] > 0
     assert set(r["stages_ms"]) == STAGE_KEYS
     for name in ("fusion", "nms", "stage1", "stage2", "stage3", "update"):

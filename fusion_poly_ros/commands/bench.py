@@ -50,13 +50,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
     parser.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
     parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one CPU core")
+    parser.add_argument("--cpu", type=_count, default=0, help="the core to pin to (default: %(default)s; "
+                                                              "pick an idle one on a shared machine)")
     node = _node_module()
     if node is not None:
         node.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    args.environment = bench_env.prepare(pin=not args.no_pin)     # before numpy is imported below
+    args.environment = bench_env.prepare(pin=not args.no_pin, cpu=args.cpu)     # before numpy is imported
     if getattr(args, "node", False):
         return int(_node_module().run(args) or 0)
     from fusion_poly_ros.bench import BenchOptions, format_report, run_benchmark, to_json

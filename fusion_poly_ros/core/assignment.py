@@ -28,12 +28,13 @@ def assign(cost: np.ndarray, row_limit, col_limit=None) -> tuple[np.ndarray, np.
     cols = np.flatnonzero(eligible.any(axis=0))
     if len(rows) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    sub = np.where(eligible[np.ix_(rows, cols)], cost[np.ix_(rows, cols)], np.inf)
     nr, nc = len(rows), len(cols)
     big = np.zeros((nr + nc, nr + nc))
-    big[:nr, :nc] = sub
-    big[:nr, nc:] = np.where(np.eye(nr, dtype=bool), row_limit[rows, None] / 2, np.inf)
-    big[nr:, :nc] = np.where(np.eye(nc, dtype=bool), col_limit[None, cols] / 2, np.inf)
+    big[:nr, :nc] = np.where(eligible[rows][:, cols], cost[rows][:, cols], np.inf)
+    big[:nr, nc:] = np.inf
+    big[nr:, :nc] = np.inf
+    big[np.arange(nr), nc + np.arange(nr)] = row_limit[rows] / 2               # real-to-dummy pairs
+    big[nr + np.arange(nc), np.arange(nc)] = col_limit[cols] / 2
     ri, ci = linear_sum_assignment(big)
     real = (ri < nr) & (ci < nc)
     return rows[ri[real]], cols[ci[real]]

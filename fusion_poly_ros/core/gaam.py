@@ -23,6 +23,8 @@ from .types import CameraView, Detections3D
 
 STATE_COLUMNS = {"xyz": np.array([0, 1, 2]), "full": np.array([0, 1, 2, 3, 4, 5, 6])}
 _COORD = np.array([0, 1, 0, 1])          # coordinate (u or v) of each image-box bound
+_OTHER = np.array([1, 0, 1, 0])          # the other coordinate
+_SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # lower bounds grow inwards, upper bounds outwards
 
 
 @dataclass(frozen=True)
@@ -71,13 +73,6 @@ class _Problem:
         box2d, valid = project_boxes_multi(b[:, None], self.K[idx], self.T[idx], self.size[idx, 0],
                                            self.size[idx, 1], self.settings.integer_projection)
         return np.where(valid[:, 0], iou_2d_pairs(box2d[:, 0], self.targets[idx]), -1.0)   # -1: residual 2
-
-    def image_iou(self, b: np.ndarray) -> np.ndarray:
-        """IoU of every box b (K, 7) with its target, -1 where not projectable (as `iou2d`)."""
-        if not self.analytic:
-            return self.iou2d(b)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return 1.0 - self.linearise(b[:, :3] - self.b0[:, :3], np.ones(len(b), dtype=bool))[0]
 
     def prior_scale(self) -> np.ndarray:
         """(K, d) prior standard deviations of the optimised columns."""
@@ -141,20 +136,28 @@ def _clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np
 
 def _cut_bounds(uv: np.ndarray, depth: np.ndarray, KR: np.ndarray, size: np.ndarray):
     """`_clipped_bounds` for boxes crossing the image border, exactly as projection.clip_hull_bounds: each
-    bound is the extreme of the clip's candidate vertices (`clip_candidates`), differentiated as the corner
-    it is, as a crossing moving along its box edge, or fixed (an image edge)."""
+    bound is the extreme of the clip's candidate vertices (`clip_candidates`) and moves as the corner it is,
+    as the crossing of a box edge with an image edge (sliding along the box edge), or not (an image edge)."""
     m, s = len(uv), len(BOX_EDGES)
     values, keep, t, d = clip_candidates(uv, size, BOX_EDGES)
-    duv = (KR[:, :2, None, :] - uv[..., None] * KR[:, None, None, 2]) / depth[:, None, :, None]   # (m, 2, 8, 3)
-    dp = duv[:, :, BOX_EDGES[:, 0]]                                            # (m, 2, S, 3)
-    dd = duv[:, :, BOX_EDGES[:, 1]] - dp
-    dt = -(dp[:, :, None] + t[..., None] * dd[:, :, None]) / np.where(d != 0, d, 1.0)[:, :, None, :, None]
-    dother = dp[:, ::-1, None] + dt * d[:, ::-1, None, :, None] + t[..., None] * dd[:, ::-1, None]
-    derivs = np.concatenate([duv, np.zeros((m, 2, 2, 3)), dother[:, ::-1].reshape(m, 2, 2 * s, 3)], axis=2)
     at = np.concatenate([np.where(keep, values, np.inf).argmin(axis=2),
                          np.where(keep, values, -np.inf).argmax(axis=2)], axis=1)   # (m, 4)
     rows = np.arange(m)[:, None]
-    return values[rows, _COORD, at], keep[:, 0].any(axis=1), derivs[rows, _COORD, at]
+    duv = (KR[:, :2, None, :] - uv[..., None] * KR[:, None, None, 2]) / depth[:, None, :, None]   # (m, 2, 8, 3)
+    # candidate layout per coordinate c: 8 corners, 2 image edges, then crossings of the other axis' edges
+    crossing = np.maximum(at - 10, 0)
+    seg = crossing % s
+    i, j = BOX_EDGES[seg, 0], BOX_EDGES[seg, 1]                                 # (m, 4)
+    axis = 1 - _COORD                                                          # the crossed image edge's axis
+    t_at = t[rows, axis, crossing // s, seg][..., None]
+    d_c, d_a = d[rows, _COORD, seg][..., None], d[rows, axis, seg][..., None]
+    dp_c, dp_a = duv[rows, _COORD, i], duv[rows, axis, i]                      # (m, 4, 3)
+    dd_c, dd_a = duv[rows, _COORD, j] - dp_c, duv[rows, axis, j] - dp_a
+    slide = dp_c + t_at * dd_c - d_c * (dp_a + t_at * dd_a) / np.where(d_a != 0, d_a, 1.0)
+    corner = duv[rows, _COORD, np.minimum(at, 7)]
+    kind = (at < 8)[..., None], (at >= 10)[..., None]
+    dbox = np.where(kind[0], corner, np.where(kind[1], slide, 0.0))
+    return values[rows, _COORD, at], keep[:, 0].any(axis=1), dbox
 
 
 def _iou_and_gradient(a: np.ndarray, b: np.ndarray, area_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -166,14 +169,13 @@ def _iou_and_gradient(a: np.ndarray, b: np.ndarray, area_b: np.ndarray) -> tuple
     inter = side[:, 0] * side[:, 1]
     size_a = a[:, 2:] - a[:, :2]
     union = size_a[:, 0] * size_a[:, 1] + area_b - inter
-    ok = union > 0
-    safe = np.where(ok, union, 1.0)
-    # d inter / d a: moving an edge of a changes the overlap only if that edge bounds it
-    cross = side[:, ::-1] * (raw > 0).all(axis=1, keepdims=True)               # (m, 2): height for x, width for y
-    d_inter = np.concatenate([-cross * (a[:, :2] > b[:, :2]), cross * (a[:, 2:] < b[:, 2:])], axis=1)
-    d_area = np.concatenate([-size_a[:, ::-1], size_a[:, ::-1]], axis=1)
-    grad = (d_inter * (safe + inter)[:, None] - inter[:, None] * d_area) / (safe * safe)[:, None]
-    return np.where(ok, inter / safe, 0.0), grad * ok[:, None]
+    safe = np.where(union > 0, union, np.inf)                                  # empty union: IoU and gradient 0
+    # an edge of a moves the overlap if it bounds it: by the overlap's other side; the area by a's other side
+    bounds = (a * _SIGN < b * _SIGN) & (raw.min(axis=1) > 0)[:, None]
+    d_inter = _SIGN * np.where(bounds, side[:, _OTHER], 0.0)
+    d_area = _SIGN * size_a[:, _OTHER]
+    iou = inter / safe
+    return iou, (d_inter - iou[:, None] * (d_area - d_inter)) / safe[:, None]
 
 
 def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras: tuple[CameraView, ...],
@@ -185,14 +187,14 @@ def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras:
     k, d = len(mix), len(prob.cols)
     try:
         if settings.solver == "trf":
-            x = _solve_trf(prob, k, d, settings.max_nfev)
+            x, iou = _solve_trf(prob, k, d, settings.max_nfev), None
         else:
-            x = _solve_lm(prob, k, d, settings.max_nfev)
+            x, iou = _solve_lm(prob, k, d, settings.max_nfev)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError):
         stats["gaam_failed"] += k
         return mix
     refined = prob.boxes(x)
-    accept = _accept(prob, refined, settings)
+    accept = _accept(prob, refined, settings, iou)
     stats["gaam_refined"] += int(accept.sum())
     stats["gaam_rejected"] += int((~accept).sum())
     boxes = np.where(accept[:, None], refined, mix.boxes)
@@ -206,52 +208,58 @@ def _solve_trf(prob: _Problem, k: int, d: int, max_nfev: int) -> np.ndarray:
     return sol.x
 
 
-def _solve_lm(prob: _Problem, k: int, d: int, max_nfev: int) -> np.ndarray:
+def _solve_lm(prob: _Problem, k: int, d: int, max_nfev: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Batched Levenberg-Marquardt: one damped (d, d) normal system per box, all solved together.
 
     Each box stops on its own (step below 1e-4 or damping above 1e6); stopped boxes keep their state and
     are no longer evaluated exactly. One projection per iteration gives the residuals and image Jacobians
     (see `_Problem.linearise`); the prior's Jacobian is the constant diagonal 1 / sigma. The iteration budget
-    is that of forward differences, max_nfev / (d + 1).
+    is that of forward differences, max_nfev / (d + 1). Returns the flat solution and the image IoU of every
+    box at the start and at the solution.
     """
     with np.errstate(divide="ignore", invalid="ignore"):      # rows behind the camera are masked out
-        return _lm_iterations(prob, k, d, max(1, max_nfev // (d + 1))).ravel()
+        x, r0, r = _lm_iterations(prob, k, d, max(1, max_nfev // (d + 1)))
+    return x.ravel(), (1.0 - r0, 1.0 - r)
 
 
-def _lm_iterations(prob: _Problem, k: int, d: int, iterations: int) -> np.ndarray:
-    """The loop of `_solve_lm`: (k, d) state offsets after at most `iterations` steps."""
+def _lm_iterations(prob: _Problem, k: int, d: int, iterations: int):
+    """The loop of `_solve_lm`: (k, d) state offsets after at most `iterations` steps, and the image
+    residuals at the start and there."""
     x = np.zeros((k, d))
     w2 = prob.prior_scale() ** -2.0
     running = np.ones(k, dtype=bool)
     r, J = prob.linearise(x, running)
-    cost = r * r
+    r0, cost = r, r * r
     lam = np.full(k, 1e-3)
     eye = np.eye(d)
     for _ in range(iterations):
-        A = J[:, :, None] * J[:, None, :] + eye * w2[:, None, :]
-        g = J * r[:, None] + x * w2
-        delta = -np.linalg.solve(A + lam[:, None, None] * (A * eye), g[..., None])[..., 0]
+        damped = eye * (w2 + lam[:, None] * (J * J + w2))[:, None, :]       # A + lam diag(A), A = J'J + W
+        delta = -np.linalg.solve(J[:, :, None] * J[:, None, :] + damped, (J * r[:, None] + x * w2)[..., None])[..., 0]
         x_new = x + delta
         r_new, J_new = prob.linearise(x_new, running)
         cost_new = r_new * r_new + (x_new * x_new * w2).sum(1)
         better = running & (cost_new < cost)
-        x, J = np.where(better[:, None], x_new, x), np.where(better[:, None], J_new, J)
-        r, cost = np.where(better, r_new, r), np.where(better, cost_new, cost)
-        lam = np.where(running, np.where(better, lam / 3.0, lam * 4.0), lam)
+        col = better[:, None]
+        x, J, r, cost = np.where(col, x_new, x), np.where(col, J_new, J), np.where(better, r_new, r), \
+            np.where(better, cost_new, cost)
+        lam = np.where(better, lam / 3.0, lam * 4.0)
         running &= (np.abs(delta).max(1) >= 1e-4) & (lam <= 1e6)
         if not running.any():
             break
-    return x
+    return x, r0, r
 
 
-def _accept(prob: _Problem, refined: np.ndarray, settings: GaamSettings) -> np.ndarray:
-    """A refinement must be finite, overlap its 2D box without lowering the IoU, and stay within the bounds."""
+def _accept(prob: _Problem, refined: np.ndarray, settings: GaamSettings,
+            iou: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """A refinement must be finite, overlap its 2D box without lowering the IoU, and stay within the bounds.
+    iou: the image IoU at B0 and at the refinement, when the solver has them."""
     b0 = prob.b0
     ok = np.isfinite(refined).all(1)
     ok &= np.linalg.norm(refined[:, :3] - b0[:, :3], axis=1) <= settings.max_shift
     rel = np.abs(refined[:, 3:6] / b0[:, 3:6] - 1.0).max(axis=1)
     ok &= rel <= settings.max_rel_size_change
-    safe = np.where(ok[:, None], refined, b0)
-    iou = prob.image_iou(safe)
-    ok &= (iou > 0) & (iou >= prob.image_iou(b0) - 1e-12)     # an invalid or disjoint projection is no evidence
+    if iou is None:
+        iou = prob.iou2d(b0), prob.iou2d(np.where(ok[:, None], refined, b0))
+    start, end = iou
+    ok &= (end > 0) & (end >= start - 1e-12)     # an invalid or disjoint projection is no evidence
     return ok

@@ -15,22 +15,17 @@ _CORNER_SIGNS = np.array([
 _FOOTPRINT = np.array([2, 3, 7, 6])
 
 
-def rotation_z(yaw: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotations about +z."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    R = np.zeros(np.shape(yaw) + (3, 3))
-    R[..., 0, 0], R[..., 0, 1] = c, -s
-    R[..., 1, 0], R[..., 1, 1] = s, c
-    R[..., 2, 2] = 1.0
-    return R
-
-
 def corners(boxes: np.ndarray) -> np.ndarray:
     """(N, 8, 3) corners in the boxes' frame of reference (see _CORNER_SIGNS for the order)."""
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     half = np.stack([b[:, 4], b[:, 3], b[:, 5]], axis=1) * 0.5          # (l, w, h) / 2
     local = _CORNER_SIGNS[None] * half[:, None, :]                       # (N, 8, 3)
-    return np.einsum("nij,nkj->nki", rotation_z(b[:, 6]), local) + b[:, None, :3]
+    c, s = np.cos(b[:, 6:7]), np.sin(b[:, 6:7])                          # rotation about +z, written out
+    out = np.empty(local.shape)
+    out[..., 0] = c * local[..., 0] - s * local[..., 1] + b[:, 0:1]
+    out[..., 1] = s * local[..., 0] + c * local[..., 1] + b[:, 1:2]
+    out[..., 2] = local[..., 2] + b[:, 2:3]
+    return out
 
 
 def footprint(boxes: np.ndarray) -> np.ndarray:
@@ -137,12 +132,11 @@ def iou_3d_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _iou_2d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU of broadcastable [..., 4] image-box arrays; zero-area unions give 0."""
-    iw = np.clip(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
-    ih = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0, None)
+    iw = np.maximum(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0.0)
+    ih = np.maximum(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0.0)
     inter = iw * ih
     union = (a[..., 2] - a[..., 0]) * (a[..., 3] - a[..., 1]) + (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1]) - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
+    return np.divide(inter, union, out=np.zeros(union.shape), where=union > 0)
 
 
 def iou_2d(a: np.ndarray, b: np.ndarray, valid_a: np.ndarray | None = None) -> np.ndarray:

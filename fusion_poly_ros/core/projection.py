@@ -29,19 +29,22 @@ def clip_hull_bounds(uv: np.ndarray, width, height, segments: np.ndarray = _PAIR
     """Bounds of hull(uv[n]) ∩ [0, W] x [0, H] for (N, P, 2) points; returns (boxes (N, 4), valid (N,)).
 
     width, height: scalars or (N,) per row. `segments` must contain the hull's edges: all point pairs by
-    default; projected boxes may pass BOX_EDGES (see `_box_edges`).
+    default; projected boxes may pass BOX_EDGES (see `_box_edges`). Invalid rows are -1.
     """
     n = len(uv)
-    width = np.broadcast_to(np.asarray(width, dtype=np.float64), (n,))
-    height = np.broadcast_to(np.asarray(height, dtype=np.float64), (n,))
-    boxes = np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
-    inside = (boxes[:, 0] >= 0) & (boxes[:, 1] >= 0) & (boxes[:, 2] <= width) & (boxes[:, 3] <= height)
-    apart = (boxes[:, 0] > width) | (boxes[:, 1] > height) | (boxes[:, 2] < 0) | (boxes[:, 3] < 0)
-    valid = ~apart
-    cut = np.flatnonzero(valid & ~inside)
+    size = np.stack([np.broadcast_to(np.asarray(width, dtype=np.float64), (n,)),
+                     np.broadcast_to(np.asarray(height, dtype=np.float64), (n,))], axis=1)
+    return _clip_bounds(np.swapaxes(uv, 1, 2), size, segments)
+
+
+def _clip_bounds(pts: np.ndarray, size: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`clip_hull_bounds` for points given coordinates first, pts (N, 2, P), and size (N, 2) = (W, H)."""
+    low, high = pts.min(axis=2), pts.max(axis=2)                               # (N, 2)
+    valid = ~((low > size) | (high < 0)).any(axis=1)
+    boxes = np.concatenate([low, high], axis=1)
+    cut = np.flatnonzero(valid & ~((low >= 0) & (high <= size)).all(axis=1))
     if len(cut):
-        size = np.stack([width[cut], height[cut]], axis=1)
-        values, keep, _, _ = clip_candidates(np.swapaxes(uv[cut], 1, 2), size, segments)
+        values, keep, _, _ = clip_candidates(pts[cut], size[cut], segments)
         low = np.where(keep, values, np.inf).min(axis=2)
         boxes[cut] = np.concatenate([low, np.where(keep, values, -np.inf).max(axis=2)], axis=1)
         valid[cut] = np.isfinite(low[:, 0])
@@ -68,66 +71,55 @@ def clip_candidates(pts: np.ndarray, size: np.ndarray, segments: np.ndarray):
                   where=(d != 0)[:, :, None])
     other = p[:, ::-1, None] + t * d[:, ::-1, None]                            # the other coordinate there
     on_segment = (t >= 0) & (t <= 1)
-    ok = on_segment & (other >= 0) & (other <= size[:, ::-1, None, None])
-    # the hull meets the line x = 0 (x = W) between its extreme crossings: an image corner on that line is in
-    # the hull when its y lies between them
-    low = np.where(on_segment[:, 0], other[:, 0], np.inf).min(axis=2)[:, :, None]
-    high = np.where(on_segment[:, 0], other[:, 0], -np.inf).max(axis=2)[:, :, None]
-    corner = (low <= edge[:, 1, None]) & (edge[:, 1, None] <= high)            # (N, x edge, y edge)
-    met = ok.any(axis=3) | np.stack([corner.any(axis=2), corner.any(axis=1)], axis=1)
+    limit = size[:, ::-1, None]                                                # (N, axis, 1): the other extent
+    ok = on_segment & (other >= 0) & (other <= limit[..., None])
+    # the hull meets each image-edge line in the span between its extreme crossings: the edge is a bound
+    # candidate when that span reaches into the image (which covers image corners inside the hull)
+    low = np.where(on_segment, other, np.inf).min(axis=3)                      # (N, axis, edge)
+    high = np.where(on_segment, other, -np.inf).max(axis=3)
+    met = (low <= limit) & (high >= 0)
     values = np.concatenate([pts, edge, other[:, ::-1].reshape(n, 2, 2 * s)], axis=2)
     keep = np.concatenate([np.broadcast_to(inside[:, None], pts.shape), met, ok[:, ::-1].reshape(n, 2, 2 * s)],
                           axis=2)
     return values, keep, t, d
 
 
-def _may_meet_image(b: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, width: np.ndarray,
-                    height: np.ndarray) -> np.ndarray:
+def _may_meet_image(b: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, width: np.ndarray) -> np.ndarray:
     """(C, N) False only where box b[c, n] (b: (N, 7) for every camera or (C, N, 7)) is certainly invalid in
-    camera c: a corner certainly behind it,
-    or every corner certainly beyond one image edge. Uses the boxes' exact extent along the plane normals
-    (depth, and the four image-edge planes when K's last row is [0, 0, 1]) with a small margin, so that the
-    exact test decides every borderline box."""
+    camera c: a corner certainly behind it, or every corner certainly left or right of the image. Uses the
+    boxes' exact extent along the plane normals (depth, and the image's side planes when K's last row is
+    [0, 0, 1]) with a small margin, so that the exact test decides every borderline box."""
     C = len(K)
-    planes = np.zeros((C, 5, 3))
+    planes = np.zeros((C, 3, 3))
     planes[:, 0, 2] = 1.0                                                      # depth, in the camera frame
     standard = np.all(K[:, 2] == [0.0, 0.0, 1.0], axis=1)
-    edges = np.stack([K[:, 0], K[:, 1], width[:, None] * K[:, 2] - K[:, 0], height[:, None] * K[:, 2] - K[:, 1]],
-                     axis=1)                                                   # u >= 0, v >= 0, u <= W, v <= H
-    planes[standard, 1:] = edges[standard]
-    normals = planes @ world_to_cam[:, :3, :3]                                 # (C, 5, 3) world coordinates
-    offsets = np.einsum("cpk,ck->cp", planes, world_to_cam[:, :3, 3])
+    sides = np.stack([K[:, 0], width[:, None] * K[:, 2] - K[:, 0]], axis=1)   # u >= 0, u <= W
+    planes[standard, 1:] = sides[standard]
+    normals = planes @ world_to_cam[:, :3, :3]                                 # (C, 3, 3) world coordinates
+    offsets = (planes @ world_to_cam[:, :3, 3:])[..., 0]
     offsets[~standard, 1:] = 1.0                                               # never culls there
     b = b.reshape((-1,) + b.shape[-2:])[:, None]                               # (C or 1, 1, N, 7)
     c, s = np.cos(b[..., 6]), np.sin(b[..., 6])
-    nx, ny, nz = (normals[..., k, None] for k in range(3))                     # (C, 5, 1)
+    nx, ny, nz = (normals[..., k, None] for k in range(3))                     # (C, 3, 1)
     extent = 0.5 * (np.abs(nx * c + ny * s) * b[..., 4] + np.abs(ny * c - nx * s) * b[..., 3]
-                    + np.abs(nz) * b[..., 5])                                  # (C, 5, N)
+                    + np.abs(nz) * b[..., 5])                                  # (C, 3, N)
     centre = normals @ np.swapaxes(b[:, 0, :, :3], 1, 2) + offsets[..., None]
     margin = 1e-9 * (np.abs(centre) + extent) + 1e-9
     behind = centre[:, 0] - extent[:, 0] < -margin[:, 0]                      # some corner at z < 0
-    beyond = (centre[:, 1:] + extent[:, 1:] < -margin[:, 1:]).any(axis=1)     # every corner past one edge
+    beyond = (centre[:, 1:] + extent[:, 1:] < -margin[:, 1:]).any(axis=1)     # every corner past one side
     return ~(behind | beyond)
 
 
-def corner_pixels(pc: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(N, 8, 2) pixels of camera-frame corners pc (N, 8, 3); K is (3, 3) or per row (N, 3, 3)."""
-    pix = pc @ np.swapaxes(K, -1, -2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return pix[..., :2] / pix[..., 2:3]
-
-
-def corner_bounds(pc: np.ndarray, uv: np.ndarray, width, height) -> tuple[np.ndarray, np.ndarray]:
-    """Image boxes of projected boxes from their camera-frame corners pc and pixels uv (N, 8, 3 / 2):
-    valid when every corner has positive depth and the hull meets the image; invalid rows are -1."""
-    front = np.all(pc[..., 2] > 0, axis=1)
+def _box_bounds(pc: np.ndarray, K: np.ndarray, size: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Image boxes (N, 4) and validity of boxes from their camera-frame corners pc (N, 3, 8), each row with
+    its own K (N, 3, 3) and image size (N, 2): valid when every corner has positive depth and the hull
+    meets the image; invalid rows are -1."""
     out = np.full((len(pc), 4), -1.0)
     valid = np.zeros(len(pc), dtype=bool)
-    rows = np.flatnonzero(front)
+    rows = np.flatnonzero((pc[:, 2] > 0).all(axis=1))
     if len(rows):
-        w = np.broadcast_to(np.asarray(width, dtype=np.float64), (len(pc),))[rows]
-        h = np.broadcast_to(np.asarray(height, dtype=np.float64), (len(pc),))[rows]
-        out[rows], valid[rows] = clip_hull_bounds(uv[rows], w, h, BOX_EDGES)
+        pix = K[rows] @ pc[rows]                                               # (n, 3, 8)
+        out[rows], valid[rows] = _clip_bounds(pix[:, :2] / pix[:, 2:], size[rows], BOX_EDGES)
     return out, valid
 
 
@@ -151,15 +143,16 @@ def project_boxes_multi(boxes: np.ndarray, K: np.ndarray, world_to_cam: np.ndarr
     valid = np.zeros((C, b.shape[-2]), dtype=bool)
     if not b.size:
         return out, valid
-    cam, row = np.nonzero(_may_meet_image(b, K, T, width, height))
+    cam, row = np.nonzero(_may_meet_image(b, K, T, width))
     if len(cam):
         if shared:
             seen, back = np.unique(row, return_inverse=True)
             local = corners(b[seen])[back]                                     # (P, 8, 3)
         else:
             local = corners(b[cam, row])
-        pc = local @ np.swapaxes(T[cam, :3, :3], 1, 2) + T[cam, None, :3, 3]
-        out[cam, row], valid[cam, row] = corner_bounds(pc, corner_pixels(pc, K[cam]), width[cam], height[cam])
+        pc = T[cam, :3, :3] @ np.swapaxes(local, 1, 2) + T[cam, :3, 3:]        # (P, 3, 8) camera frame
+        size = np.stack([width[cam], height[cam]], axis=1)
+        out[cam, row], valid[cam, row] = _box_bounds(pc, K[cam], size)
     if integer:
         out = np.where(valid[..., None], np.floor(out), -1.0)
     return out, valid

@@ -6,10 +6,12 @@ the resident set size sampled every `RSS_EVERY` ticks. Call `bench_env.prepare()
 """
 from __future__ import annotations
 
+import cProfile
 import gc
 import json
 import os
 import platform
+import pstats
 import resource
 import sys
 import time
@@ -37,6 +39,7 @@ class BenchOptions:
     long_ticks: int = 0
     seed: int = 0
     config: str | None = None
+    profile: str | None = None      # write a cProfile of the timed ticks here (timings then include it)
 
 
 @dataclass
@@ -65,7 +68,8 @@ def run_benchmark(opts: BenchOptions, environment: dict | None = None, progress:
         _run_untimed(tracker, stream, opts.warmup, bar)
         gc.collect()
         scene_before = _scene_counters(tracker)
-        samples, inputs = _run_timed(tracker, stream, opts.ticks, bar)
+        profiler = cProfile.Profile() if opts.profile else None
+        samples, inputs = _run_timed(tracker, stream, opts.ticks, bar, profiler)
         scene_stats = _scene_stats(inputs, scene_before, _scene_counters(tracker), config)
         peak_timed = _peak_rss_mb()
         long = _run_long(tracker, stream, opts.long_ticks, bar) if opts.long_ticks else None
@@ -86,6 +90,7 @@ def run_benchmark(opts: BenchOptions, environment: dict | None = None, progress:
         "peak_rss_mb": peak_timed,
         "long": long,
         "environment": _environment(environment or {}),
+        "profile": _profile_summary(profiler, opts.profile) if profiler else None,
     }
 
 
@@ -96,7 +101,7 @@ def _run_untimed(tracker: FusionPolyTracker, stream, n: int, bar) -> None:
         bar.update()
 
 
-def _run_timed(tracker: FusionPolyTracker, stream, n: int, bar) -> tuple[_Samples, dict]:
+def _run_timed(tracker: FusionPolyTracker, stream, n: int, bar, profiler=None) -> tuple[_Samples, dict]:
     samples = _Samples([], [], [], {k: [] for k in STAGES})
     inputs: dict[str, list] = {"dets3d": [], "dets2d": [], "tracks": []}
     timings = tracker.timings
@@ -104,7 +109,10 @@ def _run_timed(tracker: FusionPolyTracker, stream, n: int, bar) -> tuple[_Sample
         tick = next(stream)
         before = {k: timings.get(k, 0.0) for k in STAGES}
         c0, t0 = time.thread_time(), time.perf_counter()
-        tracker.step(tick)
+        if profiler:
+            profiler.runcall(tracker.step, tick)
+        else:
+            tracker.step(tick)
         wall, cpu = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
         samples.sync.append(tick.sync)
         samples.wall.append(wall)
@@ -182,6 +190,16 @@ def _scene_stats(inputs: dict, before: dict, after: dict, config: TrackerConfig)
     }
 
 
+def _profile_summary(profiler: cProfile.Profile, path: str, top: int = 15) -> dict:
+    """Write the pstats file and keep the `top` functions by own time (ms over all timed ticks)."""
+    profiler.dump_stats(path)
+    stats = pstats.Stats(profiler).stats
+    rows = sorted(stats.items(), key=lambda kv: -kv[1][2])[:top]
+    return {"path": str(Path(path).resolve()), "top_own_time": [
+        {"function": f"{Path(file).name}:{line}({name})", "calls": int(calls), "own_ms": own * 1e3,
+         "cumulative_ms": cum * 1e3} for (file, line, name), (_, calls, own, cum, _) in rows]}
+
+
 def _peak_rss_mb() -> float:
     """Peak resident set size of this process (getrusage; KiB on Linux, bytes on macOS)."""
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -245,6 +263,12 @@ def format_report(result: dict) -> str:
         s, a = row["sync"], row["async"]
         lines.append(f"  {name:<16}{_f(s['median']):>9}{_f(s['p99']):>9}{_f(a['median']):>10}{_f(a['p99']):>10}"
                      f"{100 * row['share']:>7.1f}%")
+    prof = result.get("profile")
+    if prof:
+        lines += ["", f"  profile (cProfile, timings above include its overhead) -> {prof['path']}",
+                  f"  {'own ms':>9}{'cum ms':>10}{'calls':>8}  function"]
+        lines += [f"  {r['own_ms']:>9.1f}{r['cumulative_ms']:>10.1f}{r['calls']:>8}  {r['function']}"
+                  for r in prof["top_own_time"]]
     long = result.get("long")
     if long:
         lines += ["", f"  long run: {long['ticks']} ticks, RSS every {long['every']}: "

@@ -95,6 +95,15 @@ def test_long_run_samples_rss_and_the_table(monkeypatch):
         assert f"\n  {name} " in table
 
 
+def test_profile_writes_pstats_and_lists_the_core(tmp_path):
+    path = tmp_path / "core.prof"
+    r = bench.run_benchmark(bench.BenchOptions("sparse", ticks=2, warmup=2, profile=str(path)), progress=False)
+    assert path.stat().st_size > 0
+    top = r["profile"]["top_own_time"]
+    assert len(top) == 15 and all(row["calls"] > 0 for row in top)
+    assert "profile (cProfile" in bench.format_report(r)
+
+
 def test_bad_options_are_user_errors(capsys):
     assert cli.main(["bench", "--ticks", "1", "--no-pin"]) == 2
     assert "--ticks must be at least 2" in capsys.readouterr().err

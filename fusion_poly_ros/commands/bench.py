@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="scenario seed (default: %(default)s)")
     parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
     parser.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
+    parser.add_argument("--profile", default=None, metavar="PATH",
+                        help="cProfile the timed ticks into PATH (pstats) and list the top functions; the "
+                             "timings then include the profiler's overhead")
     parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one CPU core")
     parser.add_argument("--cpu", type=_count, default=0, help="the core to pin to (default: %(default)s; "
                                                               "pick an idle one on a shared machine)")
@@ -67,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ticks < 2:
         raise UserError(f"--ticks must be at least 2, got {args.ticks}")
     opts = BenchOptions(scenario=args.scenario, ticks=args.ticks, warmup=args.warmup, long_ticks=args.long,
-                        seed=args.seed, config=args.config)
+                        seed=args.seed, config=args.config, profile=args.profile)
     try:
         result = run_benchmark(opts, args.environment)
     except ConfigError as exc:

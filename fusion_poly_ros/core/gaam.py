@@ -111,9 +111,10 @@ class _Problem:
 
 
 def _clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np.ndarray, exact: np.ndarray):
-    """Image boxes of hull(corners) ∩ image for homogeneous corner pixels pix (m, 3, 8), as
-    `project_boxes` (valid only if every corner has positive depth), and the derivatives of the bounds
-    w.r.t. the box centre (m, 4, 3): a corner's pixel moves by (KR[row] - u KR[2]) / depth per metre.
+    """Image boxes of hull(corners) ∩ image for homogeneous corner pixels pix (m, 3, 8), valid as in
+    `project_boxes` (every corner at positive depth, the hull meeting the image; invalid rows hold garbage),
+    and the bounds' derivatives w.r.t. the box centre (m, 4, 3): a corner's pixel moves by
+    (KR[row] - u KR[2]) / depth per metre.
     bound_rows: KR[:, _COORD], KR[:, None, 2] and the row numbers (m, 1). Rows crossing the image border are
     clipped by `_cut_bounds` only where `exact` (the others keep their corners' bounds). Call under
     np.errstate(divide="ignore", invalid="ignore"): rows behind the camera give garbage, and are not valid.

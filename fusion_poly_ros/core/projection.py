@@ -20,6 +20,7 @@ def _box_edges() -> np.ndarray:
 
 BOX_EDGES = _box_edges()
 
+
 def camera_points(points: np.ndarray, world_to_cam: np.ndarray) -> np.ndarray:
     """Transform (..., 3) world points into the camera frame."""
     return points @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]

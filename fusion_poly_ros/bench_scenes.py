@@ -219,8 +219,6 @@ class Scene:
             setattr(self, name, getattr(self, name)[keep])
         self._spawn(self.spec.objects - len(self.label))
 
-    _advance = advance          # the name bench_node used before advance() was public
-
     def velocity(self) -> np.ndarray:
         """(N, 2) world velocity: own motion, plus the ego's for vehicles circling it."""
         own = self.speed[:, None] * np.stack([np.cos(self.yaw), np.sin(self.yaw)], axis=1)

@@ -96,17 +96,18 @@ def agiou_3d_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return _agiou_3d(footprint_aabb(a), footprint_aabb(b), a, b)
 
 
-def _polygons(boxes: np.ndarray) -> np.ndarray:
-    return shapely.polygons(footprint(boxes))
+def _bev_intersection(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paired boxes as (K, 7) arrays and their exact footprint intersection areas (K,)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
+    if len(a) == 0:
+        return a, b, np.zeros(0)
+    return a, b, shapely.area(shapely.intersection(shapely.polygons(footprint(a)), shapely.polygons(footprint(b))))
 
 
 def iou_bev_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(K,) exact rotated BEV IoU of paired boxes a[k], b[k] (areas taken as w * l)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    if len(a) == 0:
-        return np.zeros(0)
-    inter = shapely.area(shapely.intersection(_polygons(a), _polygons(b)))
+    a, b, inter = _bev_intersection(a, b)
     return inter / (a[:, 3] * a[:, 4] + b[:, 3] * b[:, 4] - inter)
 
 
@@ -119,11 +120,7 @@ def iou_bev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def iou_3d_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(K,) exact rotated 3D IoU of paired boxes."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    if len(a) == 0:
-        return np.zeros(0)
-    inter = shapely.area(shapely.intersection(_polygons(a), _polygons(b)))
+    a, b, inter = _bev_intersection(a, b)
     top = np.minimum(a[:, 2] + a[:, 5] / 2, b[:, 2] + b[:, 5] / 2)
     bottom = np.maximum(a[:, 2] - a[:, 5] / 2, b[:, 2] - b[:, 5] / 2)
     inter_v = inter * np.clip(top - bottom, 0, None)

@@ -27,36 +27,33 @@ class FusedDetections:
 
 def validate_3d(dets: Detections3D, drops: Counter) -> Detections3D:
     """Drop rows with non-finite values, non-positive sizes, scores outside [0, 1] or unknown classes."""
-    finite = np.isfinite(dets.boxes).all(1) & np.isfinite(dets.velocity).all(1) & np.isfinite(dets.score)
-    size_ok = (dets.boxes[:, 3:6] > 0).all(1)
-    score_ok = (dets.score >= 0) & (dets.score <= 1)
-    class_ok = (dets.label >= 0) & (dets.label < len(CLASSES))
-    _count(drops, "3d_nonfinite", ~finite)
-    _count(drops, "3d_bad_size", finite & ~size_ok)
-    _count(drops, "3d_bad_score", finite & size_ok & ~score_ok)
-    _count(drops, "3d_unknown_class", finite & size_ok & score_ok & ~class_ok)
-    keep = finite & size_ok & score_ok & class_ok
+    keep = _keep(drops, [
+        ("3d_nonfinite", np.isfinite(dets.boxes).all(1) & np.isfinite(dets.velocity).all(1) & np.isfinite(dets.score)),
+        ("3d_bad_size", (dets.boxes[:, 3:6] > 0).all(1)),
+        ("3d_bad_score", (dets.score >= 0) & (dets.score <= 1)),
+        ("3d_unknown_class", (dets.label >= 0) & (dets.label < len(CLASSES)))])
     return dets if keep.all() else dets.subset(keep)
 
 
 def validate_2d(dets: Detections2D, drops: Counter) -> Detections2D:
     """Drop 2D rows with non-finite values, empty boxes, scores outside [0, 1] or unknown classes."""
-    finite = np.isfinite(dets.boxes).all(1) & np.isfinite(dets.score)
-    shape_ok = (dets.boxes[:, 2] > dets.boxes[:, 0]) & (dets.boxes[:, 3] > dets.boxes[:, 1])
-    score_ok = (dets.score >= 0) & (dets.score <= 1)
-    class_ok = (dets.label >= 0) & (dets.label < len(CLASSES))
-    _count(drops, "2d_nonfinite", ~finite)
-    _count(drops, "2d_empty_box", finite & ~shape_ok)
-    _count(drops, "2d_bad_score", finite & shape_ok & ~score_ok)
-    _count(drops, "2d_unknown_class", finite & shape_ok & score_ok & ~class_ok)
-    keep = finite & shape_ok & score_ok & class_ok
+    keep = _keep(drops, [
+        ("2d_nonfinite", np.isfinite(dets.boxes).all(1) & np.isfinite(dets.score)),
+        ("2d_empty_box", (dets.boxes[:, 2] > dets.boxes[:, 0]) & (dets.boxes[:, 3] > dets.boxes[:, 1])),
+        ("2d_bad_score", (dets.score >= 0) & (dets.score <= 1)),
+        ("2d_unknown_class", (dets.label >= 0) & (dets.label < len(CLASSES)))])
     return dets if keep.all() else dets.subset(keep)
 
 
-def _count(drops: Counter, reason: str, mask: np.ndarray) -> None:
-    n = int(np.count_nonzero(mask))
-    if n:
-        drops[reason] += n
+def _keep(drops: Counter, checks: list[tuple[str, np.ndarray]]) -> np.ndarray:
+    """Rows passing every check; each dropped row is counted once, under the first check it fails."""
+    keep = np.ones(len(checks[0][1]), dtype=bool)
+    for reason, ok in checks:
+        n = int(np.count_nonzero(keep & ~ok))
+        if n:
+            drops[reason] += n
+        keep &= ok
+    return keep
 
 
 def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParams,

@@ -43,14 +43,6 @@ MAX_LATENCY = 60.0
 TIMEOUT = 45.0
 
 
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def collector(ctx: Context):
     """A node recording every ~/tracks and ~/markers message of the fusion_poly node."""
     from sensor_msgs.msg import PointCloud2

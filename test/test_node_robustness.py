@@ -116,14 +116,6 @@ class Rig:
         self.node.destroy_node()
 
 
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def diagnostics_values(array) -> dict[str, dict[str, str]]:
     return {s.name: {kv.key: kv.value for kv in s.values} for s in array.status}
 

@@ -15,7 +15,6 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.context import Context  # noqa: E402
 
 from fusion_poly_ros.node import PARAMETERS, FusionPolyNode, SettingsError, settings_from_values  # noqa: E402
 
@@ -39,14 +38,6 @@ def test_node_yaml_lists_every_parameter_with_its_default():
     params = flat(yaml.safe_load(NODE_YAML.read_text())["/**"]["ros__parameters"])
     assert params.pop("use_sim_time") is False
     assert params == defaults()
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def test_params_file_overrides_reach_the_settings(context, tmp_path):

@@ -6,6 +6,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
+from hypothesis import settings
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 # DDS must stay on this host, in a domain of its own, and logs must not go to ~/.ros.
@@ -19,8 +22,10 @@ if "ROS_LOG_DIR" not in os.environ:
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-
-import pytest  # noqa: E402
+# Property tests draw the same examples every run, so CI is deterministic; HYPOTHESIS_PROFILE=explore searches anew.
+settings.register_profile("deterministic", derandomize=True, deadline=None)
+settings.register_profile("explore", deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 
 @pytest.fixture
@@ -33,3 +38,4 @@ def context():
     rclpy.init(context=ctx)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+

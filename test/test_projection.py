@@ -1,5 +1,6 @@
 """3D -> 2D projection on the real nuScenes rig: pinhole maths, the all-corners rule, exact clipping."""
 import json
+import zlib
 
 import numpy as np
 import pytest
@@ -134,11 +135,13 @@ def _random_boxes(rng, w2c, n):
 @pytest.mark.parametrize("camera", ["CAM_FRONT", "CAM_BACK", "CAM_FRONT_LEFT"])
 def test_clip_bounds_equal_hull_intersect_canvas(camera):
     K, w2c, _ = _cam(camera)
-    rng = np.random.default_rng(abs(hash(camera)) % 2 ** 32)
+    rng = np.random.default_rng(zlib.crc32(camera.encode()))   # str hash() changes per process
     boxes = _random_boxes(rng, w2c, 400)
-    # boxes that enclose the whole canvas: a wide slab close in front of the camera
-    boxes = np.vstack([boxes, _box_in_camera(w2c, [0.0, 0.0, 3.0], [20.0, 2.0, 20.0]),
-                       _box_in_camera(w2c, [0.5, -0.3, 2.5], [30.0, 1.0, 30.0], 0.2)])
+    # boxes that enclose the whole canvas: wide slabs close in front, heading along the optical axis
+    axis = np.linalg.inv(w2c)[:3, 2]
+    heading = np.arctan2(axis[1], axis[0])
+    boxes = np.vstack([boxes, _box_in_camera(w2c, [0.0, 0.0, 3.0], [20.0, 2.0, 20.0], heading),
+                       _box_in_camera(w2c, [0.5, -0.3, 2.5], [30.0, 1.0, 30.0], heading + 0.05)])
     out, valid = project_boxes(boxes, K, w2c, W, H)
     pc = corners(boxes) @ w2c[:3, :3].T + w2c[:3, 3]
     front = (pc[..., 2] > 0).all(1)

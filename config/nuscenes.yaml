@@ -19,7 +19,7 @@ timing:
 gaam:
   state: xyz               # xyz (official default) | full: x, y, z, w, l, h, yaw (the paper's claim)
   integer_projection: false  # official: projected boxes truncated to pixels, which leaves GAAM nearly inert
-  max_nfev: 60             # residual evaluations of the batched solve
+  max_nfev: 40             # residual evaluations of the batched solve (10 LM iterations for xyz)
   max_shift: 2.0           # m; a refinement moving the centre further is rejected and counted
   max_rel_size_change: 0.3 # full state: a size changing by more than this fraction is rejected
   solver: lm               # lm: our batched Levenberg-Marquardt | trf: scipy least_squares (slow)

@@ -65,6 +65,7 @@ class FusionPolyTracker:
         g = config.gaam
         self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
         self._noise = self._noise_tables()
+        self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
         self.reset()
 
     def reset(self) -> None:
@@ -159,38 +160,40 @@ class FusionPolyTracker:
             groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))], p.theta_fm,
                        UpdateKind.LIDAR)]
         free = np.ones(len(self.tracks), dtype=bool)
+        prior = self._track_output(np.arange(len(self.tracks)))   # unmatched tracks keep it through the stages
         births = []
         for stage, (d, s2d, limit, kind) in enumerate(groups, start=1):
-            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, free, limit, sw["facm"])
+            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw["facm"])
             self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
             free[cols] = False
             unmatched = np.ones(len(d), dtype=bool)
             unmatched[rows] = False
             births.append((d.subset(unmatched), s2d[unmatched], kind))
         if sw["facm"]:
-            self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, free, p.theta_tm, True)
+            self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
         for d, s2d, kind in births:
             self._birth(d, s2d, kind)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches["facm"]:
-            free = np.ones(len(self.tracks), dtype=bool)
-            self._timed("async", self._stage_2d, tick, cameras, tuple(c.dets for c in cameras), free,
-                        self.params.theta_async, False)
+            n = len(self.tracks)
+            self._timed("async", self._stage_2d, tick, cameras, tuple(c.dets for c in cameras),
+                        self._track_output(np.arange(n)), np.ones(n, dtype=bool), self.params.theta_async, False)
 
-    def _stage_3d(self, dets: Detections3D, free: np.ndarray, limit: np.ndarray, facm: bool):
+    def _stage_3d(self, dets: Detections3D, prior_boxes: np.ndarray, free: np.ndarray, limit: np.ndarray,
+                  facm: bool):
         idx = np.flatnonzero(free)
         metric = self.params.metric if facm else ("agiou_3d",) * len(CLASSES)
-        boxes, _ = self._track_output(idx)
-        rows, cols = match_3d(dets, boxes, self.tracks.label[idx], limit, metric,
+        rows, cols = match_3d(dets, prior_boxes[idx], self.tracks.label[idx], limit, metric,
                               self.cfg.association["center_gate"])
         return rows, idx[cols]
 
-    def _stage_2d(self, tick: Tick, cameras, dets2d, free: np.ndarray, limit: np.ndarray, sync: bool) -> None:
+    def _stage_2d(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray], free: np.ndarray,
+                  limit: np.ndarray, sync: bool) -> None:
         idx = np.flatnonzero(free)
         if not len(idx):
             return
-        boxes, vel = self._track_output(idx)
+        boxes, vel = prior[0][idx], prior[1][idx]
         shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
                      self.gaam.integer_projection)
@@ -264,9 +267,7 @@ class FusionPolyTracker:
             miss=np.zeros(n, np.int64), age=np.zeros(n, np.int64), kind=np.full(n, UpdateKind.BIRTH, np.int8),
             out_score=np.zeros(n), out_velocity=dets.velocity.copy())
         self.next_id += n
-        models = np.array([MODEL_INDEX[self.params.motion_model[c]] for c in range(len(CLASSES))])[dets.label]
-        for mi in np.unique(models):
-            model, sel = motion.MODELS[mi], np.flatnonzero(models == mi)
+        for model, sel in self._groups_of(dets.label):
             d = motion.STATE_DIM[model]
             new.X[sel, :d] = motion.init_state(model, dets.boxes[sel], dets.velocity[sel])
             p0 = self._noise[model][2][dets.label[sel]]
@@ -302,12 +303,13 @@ class FusionPolyTracker:
 
     def _model_groups(self, rows: np.ndarray | None = None):
         """(model name, positions into `rows`) per motion model present (all tracks if rows is None)."""
-        rows = np.arange(len(self.tracks)) if rows is None else rows
-        names = self.params.motion_model
-        models = np.array([MODEL_INDEX[names[c]] for c in range(len(CLASSES))])[self.tracks.label[rows]]
+        return self._groups_of(self.tracks.label if rows is None else self.tracks.label[rows])
+
+    def _groups_of(self, labels: np.ndarray):
+        """(model name, positions into `labels`) per motion model of those classes."""
+        models = self._class_model[labels]
         for mi in np.unique(models):
-            sel = np.flatnonzero(models == mi)
-            yield motion.MODELS[mi], sel
+            yield motion.MODELS[mi], np.flatnonzero(models == mi)
 
     def _noise_tables(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Per model: (Q, R, P0) diagonals stacked per class, indexable by label."""

@@ -3,7 +3,6 @@ from collections import Counter
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.core.preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d

@@ -1,14 +1,17 @@
-"""Round trip synth -> convert -> replay -> devkit eval through the CLI, the baseline, and the ablation table."""
+"""Round trip synth -> convert -> replay -> eval through the CLI, the baseline, the ablation table, and the fast
+engine against the devkit on the tracker's own output and on ablation rows."""
 import json
 import math
 
 import pytest
 
 from bags_data import SPLIT, dataset
+from eval_oracle import details_differences, summary_differences
 
 from fusion_poly_ros.bags.ablation import EXPERIMENTS, AblationRow, markdown_table, run_ablation
 from fusion_poly_ros.bags.baseline import detections_as_tracks
-from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table, load_result
+from fusion_poly_ros.bags.evaluate import (CHART_PNG, DETAILS_JSON, ENGINES, SUMMARY_JSON, evaluate, format_table,
+                                           load_result)
 from fusion_poly_ros.cli import main
 from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.errors import UserError
@@ -24,7 +27,8 @@ def cli_run(tmp_path_factory):
     assert main(["convert", *common, "--det3d", str(data.det3d), "--det2d", str(data.det2d),
                  "--out", str(tmp / "bags")]) == 0
     assert main(["replay", str(tmp / "bags"), "--out", str(tmp / "results.json")]) == 0
-    assert main(["eval", str(tmp / "results.json"), *common, "--out", str(tmp / "eval"), "--jobs", "2"]) == 0
+    assert main(["eval", str(tmp / "results.json"), *common, "--out", str(tmp / "eval"), "--engine", "devkit",
+                 "--jobs", "2"]) == 0
     return tmp
 
 
@@ -44,13 +48,21 @@ def test_devkit_scores_the_tracker_far_above_detections_as_tracks(cli_run, capsy
 
 def test_classes_in_parallel_give_the_sequential_metrics(cli_run, tmp_path):
     data = dataset()
-    sequential = evaluate(cli_run / "results.json", data.root, VERSION, SPLIT, tmp_path / "seq")
+    sequential = evaluate(cli_run / "results.json", data.root, VERSION, SPLIT, tmp_path / "seq", engine="devkit")
     parallel = load_result(cli_run / "eval")
     def same(summary):     # NaN-safe comparison; the run time differs
         return json.dumps({k: v for k, v in summary.items() if k != "eval_time"}, sort_keys=True)
     assert same(sequential.summary) == same(parallel.summary)
     assert (tmp_path / "seq" / "metrics_details.json").read_text() == \
         (cli_run / "eval" / "metrics_details.json").read_text()
+
+
+def test_fast_engine_gives_the_devkit_numbers_on_the_tracker_output(cli_run, tmp_path):
+    data = dataset()
+    fast = evaluate(cli_run / "results.json", data.root, VERSION, SPLIT, tmp_path / "fast")
+    assert summary_differences(load_result(cli_run / "eval").summary, fast.summary) == []
+    devkit_details = json.loads((cli_run / "eval" / DETAILS_JSON).read_text())
+    assert details_differences(devkit_details, json.loads((tmp_path / "fast" / DETAILS_JSON).read_text())) == []
 
 
 def test_baseline_gives_every_detection_a_fresh_id(tmp_path):
@@ -68,8 +80,9 @@ def test_eval_errors(tmp_path, cli_run):
     partial = json.loads((cli_run / "results.json").read_text())
     partial["results"].pop(next(iter(partial["results"])))
     (tmp_path / "partial.json").write_text(json.dumps(partial))
-    with pytest.raises(UserError, match="devkit rejected"):
-        evaluate(tmp_path / "partial.json", data.root, VERSION, SPLIT, tmp_path / "ev")
+    for engine in ENGINES:
+        with pytest.raises(UserError, match="sample of the split missing"):
+            evaluate(tmp_path / "partial.json", data.root, VERSION, SPLIT, tmp_path / "ev", engine=engine)
 
 
 def row(name, amota, ids):
@@ -106,3 +119,7 @@ def test_ablation_runs_selected_experiments_on_the_same_bags(tmp_path):
     assert (tmp_path / "Exp4" / "eval" / SUMMARY_JSON).is_file()
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved[1]["switches"] == {"use_async": True, "facm": False, "fate": False, "gaam": False}
+    for r in rows:      # each row (fast engine, the default) as the devkit scores it
+        devkit = evaluate(tmp_path / r.experiment.name / "results.json", data.root, VERSION, SPLIT,
+                          tmp_path / r.experiment.name / "devkit", jobs=2, engine="devkit")
+        assert summary_differences(devkit.summary, load_result(tmp_path / r.experiment.name / "eval").summary) == []

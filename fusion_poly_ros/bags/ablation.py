@@ -50,13 +50,14 @@ class AblationRow:
 
 
 def _eval_job(args: tuple) -> EvalResult:
-    return evaluate(*args)
+    *positional, engine = args
+    return evaluate(*positional, engine=engine)
 
 
 def run_ablation(dataroot: str | Path, version: str, split: str, bags: Sequence[str | Path], out_dir: str | Path,
                  config: TrackerConfig, jobs: int = 1, experiments: Sequence[Experiment] = EXPERIMENTS,
-                 progress: bool = True) -> list[AblationRow]:
-    """Replay the bags once per experiment, evaluate each with the devkit, write ablation.md and .json."""
+                 progress: bool = True, engine: str = "fast") -> list[AblationRow]:
+    """Replay the bags once per experiment, evaluate each (fast engine or devkit), write ablation.md and .json."""
     paths = find_bags(bags)
     out = Path(out_dir)
     settings = ReplaySettings()
@@ -67,8 +68,9 @@ def run_ablation(dataroot: str | Path, version: str, split: str, bags: Sequence[
     eval_args = []
     for e, r in zip(experiments, per_exp):
         write_submission(out / e.name / "results.json", r.results)
-        eval_args.append((out / e.name / "results.json", dataroot, version, split, out / e.name / "eval"))
-    evals = run_jobs(_eval_job, eval_args, jobs, progress, "ablation eval", "eval")
+        eval_args.append((out / e.name / "results.json", dataroot, version, split, out / e.name / "eval", engine))
+    eval_jobs = jobs if engine == "devkit" else 1       # the fast engine takes seconds: no process pool
+    evals = run_jobs(_eval_job, eval_args, eval_jobs, progress, "ablation eval", "eval")
     rows = [AblationRow(e, ev.overall, {k: int(r.counts[k]) for k in ("sync_ticks", "async_ticks", "tracks")})
             for e, r, ev in zip(experiments, per_exp, evals)]
     (out / "ablation.md").write_text(markdown_table(rows) + "\n")

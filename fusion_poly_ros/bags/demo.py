@@ -39,7 +39,7 @@ def _fresh(*paths: Path) -> None:
 
 
 def run_demo(out: str | Path, config: TrackerConfig, scenes: int, seed: int = 0, jobs: int = 1,
-             progress: bool = True) -> DemoResult:
+             progress: bool = True, engine: str = "fast") -> DemoResult:
     """Write data/, bags/, results.json, tracks.mcap, eval/, baseline/ and bev_<scene>.png under `out`."""
     out = Path(out)
     data, bags = out / "data", out / "bags"
@@ -49,10 +49,10 @@ def run_demo(out: str | Path, config: TrackerConfig, scenes: int, seed: int = 0,
     convert(data, VERSION, SPLIT, data / DETECTIONS_3D, data / DETECTIONS_2D, bags, with_gt=True,
             progress=progress)
     replay = replay_bags([bags], config, out=results, out_bag=tracks_bag, jobs=jobs, progress=progress)
-    tracker_eval = evaluate(results, data, VERSION, SPLIT, out / "eval", jobs=jobs)
+    tracker_eval = evaluate(results, data, VERSION, SPLIT, out / "eval", jobs=jobs, engine=engine)
     tables = load_tables(data, VERSION, SPLIT, with_gt=True)
     detections_as_tracks(data / DETECTIONS_3D, tables.sample_tokens(), baseline)
-    baseline_eval = evaluate(baseline, data, VERSION, SPLIT, out / "baseline_eval", jobs=jobs)
+    baseline_eval = evaluate(baseline, data, VERSION, SPLIT, out / "baseline_eval", jobs=jobs, engine=engine)
     scene = tables.scenes[0].name
     submitted = json.loads(results.read_text())["results"]
     bev = plot_scene_bev(tables, scene, submitted, out / f"bev_{scene}.png", min_score=BEV_MIN_SCORE)

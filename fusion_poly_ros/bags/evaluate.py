@@ -1,4 +1,8 @@
-"""nuScenes tracking evaluation with the official devkit (TrackingEval, config tracking_nips_2019)."""
+"""nuScenes tracking evaluation (config tracking_nips_2019): the fast engine or the official devkit.
+
+Both engines share the submission checks and write metrics_summary.json / metrics_details.json in the
+devkit's schema; the fast engine (fusion_poly_ros.tracking_eval) gives the devkit's numbers.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -19,6 +23,7 @@ COUNT_METRICS = ("ids", "fp", "fn")
 SUMMARY_JSON = "metrics_summary.json"
 DETAILS_JSON = "metrics_details.json"
 CHART_PNG = "metrics_per_class.png"
+ENGINES = ("fast", "devkit")
 
 
 @dataclass(frozen=True)
@@ -42,17 +47,38 @@ def _devkit():
 
 
 def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str,
-             out_dir: str | Path | None = None, verbose: bool = False, jobs: int = 1) -> EvalResult:
-    """Run the devkit's TrackingEval on a submission; write metrics JSONs and a per-class chart to `out_dir`.
+             out_dir: str | Path | None = None, verbose: bool = False, jobs: int = 1,
+             engine: str = "fast") -> EvalResult:
+    """Evaluate a submission; write metrics JSONs and a per-class chart to `out_dir`.
 
-    With jobs > 1 the per-class accumulation (the expensive part) runs in forked processes; the devkit then
-    aggregates exactly as in a sequential run.
+    engine "fast" is our vectorised implementation; "devkit" runs the devkit's TrackingEval, whose per-class
+    accumulation (the expensive part) then runs in `jobs` forked processes and is aggregated as sequentially.
     """
-    config_factory, TrackingEval = _devkit()
+    if engine not in ENGINES:
+        raise UserError(f"unknown evaluation engine {engine!r}; expected one of {', '.join(ENGINES)}")
     results = Path(results)
-    if not results.is_file():
-        raise UserError(f"{results}: results file not found")
     out = Path(out_dir) if out_dir is not None else results.with_name(results.stem + "_eval")
+    if engine == "fast":
+        from fusion_poly_ros.tracking_eval.engine import evaluate_fast
+        fast = evaluate_fast(results, dataroot, version, split)
+        summary, details = fast.summary, fast.details
+    else:
+        summary, details = _evaluate_devkit(results, dataroot, version, split, out, verbose, jobs)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / SUMMARY_JSON).write_text(json.dumps(summary, indent=2, sort_keys=True))
+    (out / DETAILS_JSON).write_text(json.dumps(details, indent=2, sort_keys=True))
+    result = _result(summary, out)
+    plot_per_class(result, out / CHART_PNG)
+    return result
+
+
+def _evaluate_devkit(results: Path, dataroot, version: str, split: str, out: Path, verbose: bool,
+                     jobs: int) -> tuple[dict, dict]:
+    """(summary, details) from the devkit's TrackingEval, after the shared submission checks."""
+    from fusion_poly_ros.tracking_eval.data import split_sample_tokens
+    from fusion_poly_ros.tracking_eval.submission import load_submission, validate_submission
+    validate_submission(load_submission(results), results, split_sample_tokens(dataroot, version, split))
+    config_factory, TrackingEval = _devkit()
     out.mkdir(parents=True, exist_ok=True)
     cfg = config_factory(EVAL_CONFIG)
     quiet = contextlib.ExitStack()
@@ -70,11 +96,7 @@ def evaluate(results: str | Path, dataroot: str | Path, version: str, split: str
                         ) from exc
     summary = metrics.serialize()
     summary["meta"] = dict(ev.meta)
-    (out / SUMMARY_JSON).write_text(json.dumps(summary, indent=2, sort_keys=True))
-    (out / DETAILS_JSON).write_text(json.dumps(details.serialize(), indent=2, sort_keys=True))
-    result = _result(summary, out)
-    plot_per_class(result, out / CHART_PNG)
-    return result
+    return summary, details.serialize()
 
 
 _FORKED_EVAL: list = []     # the TrackingEval that forked class workers inherit

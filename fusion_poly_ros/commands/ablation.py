@@ -8,7 +8,7 @@ HELP = "run the paper's ablation Exp0..Exp7 (async data, FACM, FATE, GAAM) on ba
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataroot", required=True, help="nuScenes root holding <version>/*.json (for the devkit)")
+    parser.add_argument("--dataroot", required=True, help="nuScenes root holding <version>/*.json (for the evaluation)")
     parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
     parser.add_argument("--split", default="val", help="evaluation split (default: val)")
     parser.add_argument("--bags", required=True, nargs="+", help="bags or directories of bags (from `convert`)")
@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="tracker YAML whose switches are varied "
                                                        "(default: config/nuscenes.yaml)")
     parser.add_argument("--jobs", type=int, default=1, help="parallel processes for replays and evaluations")
+    parser.add_argument("--engine", choices=("fast", "devkit"), default="fast",
+                        help="evaluation engine (default: fast; devkit: the official TrackingEval)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.ablation import run_ablation, markdown_table
     from fusion_poly_ros.bags.replay import tracker_config
     rows = run_ablation(args.dataroot, args.version, args.split, args.bags, args.out,
-                        tracker_config(args.config), jobs=args.jobs)
+                        tracker_config(args.config), jobs=args.jobs, engine=args.engine)
     print(markdown_table(rows))
     print(f"ablation: wrote {Path(args.out) / 'ablation.md'}")
     return 0

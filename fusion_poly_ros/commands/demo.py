@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 NAME = "demo"
-HELP = "end to end on a small synthetic dataset: synth, convert, replay, devkit eval, BEV plot"
+HELP = "end to end on a small synthetic dataset: synth, convert, replay, eval, BEV plot"
 
 
 def _synth_default_scenes() -> int:
@@ -22,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="synthetic data seed (default: 0)")
     parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
     parser.add_argument("--jobs", type=int, default=2, help="processes for replay and evaluation (default: 2)")
+    parser.add_argument("--engine", choices=("fast", "devkit"), default="fast",
+                        help="evaluation engine (default: fast; devkit: the official TrackingEval)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.replay import format_summary, tracker_config
     t0 = time.perf_counter()
     scenes = args.scenes if args.scenes is not None else _synth_default_scenes()
-    result = run_demo(args.out, tracker_config(args.config), scenes, seed=args.seed, jobs=args.jobs)
+    result = run_demo(args.out, tracker_config(args.config), scenes, seed=args.seed, jobs=args.jobs,
+                      engine=args.engine)
     print(format_summary(result.replay, time.perf_counter() - t0))
     print(format_table(result.tracker))
     print(f"demo: {scenes} synthetic scenes in {result.out}; BEV plot {result.bev_png}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 NAME = "eval"
-HELP = "evaluate a tracking submission with the nuScenes devkit (AMOTA, AMOTP, MOTA, IDS, FP, FN)"
+HELP = "evaluate a tracking submission: the devkit's metrics (AMOTA, AMOTP, MOTA, IDS, FP, FN) by a fast engine"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,15 +13,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
     parser.add_argument("--split", default="val", help="evaluation split (default: val)")
     parser.add_argument("--out", default=None, help="output directory (default: <results stem>_eval next to it)")
-    parser.add_argument("--jobs", type=int, default=1, help="classes accumulated in parallel (processes)")
+    parser.add_argument("--engine", choices=("fast", "devkit"), default="fast",
+                        help="fast: our vectorised implementation of the devkit's evaluation (same numbers); "
+                             "devkit: the official TrackingEval (default: fast)")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="devkit engine: classes accumulated in parallel (processes)")
     parser.add_argument("--verbose", action="store_true", help="show the devkit's own output")
 
 
 def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table
     result = evaluate(args.results, args.dataroot, args.version, args.split, args.out, verbose=args.verbose,
-                      jobs=args.jobs)
+                      jobs=args.jobs, engine=args.engine)
     print(format_table(result))
-    print(f"eval: AMOTA {result.overall['amota']:.4f}; wrote {result.out_dir / SUMMARY_JSON} and "
+    print(f"eval ({args.engine}): AMOTA {result.overall['amota']:.4f}; wrote {result.out_dir / SUMMARY_JSON} and "
           f"{result.out_dir / CHART_PNG}")
     return 0

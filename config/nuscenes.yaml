@@ -33,7 +33,8 @@ association:
   camera_time_shift: true  # stage 3 / async: move predicted tracks to each camera's own stamp (off in compat)
 
 fate:
-  gamma: 1.0e+12           # gamma in R = gamma^n C for camera-only motion updates (n = 1 async, n = 0 sync stage 3)
+  camera_motion_update: false  # async 2D matches update the track's position (R = gamma^n C); off as in the official code
+  gamma: 1.0e+12           # gamma in R = gamma^n C, n = 1 async, n = 0 sync stage 3 (the paper: "a huge constant")
   camera_center_std_px: 10.0  # C of the 2D-centre observation, in pixels (std)
   punish_num: 1            # report predicted boxes for at most this many missed sync ticks
 

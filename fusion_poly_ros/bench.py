@@ -179,7 +179,7 @@ def _scene_counters(tracker: FusionPolyTracker) -> dict:
 def _scene_stats(inputs: dict, before: dict, after: dict, config: TrackerConfig) -> dict:
     n_sync = max(after["sync"] - before["sync"], 1)
     tracks = np.asarray(inputs["tracks"])
-    gaam_on = config.switches["gaam"]
+    gaam_on = config.switches.gaam
     return {
         "dets3d_per_sync": float(np.mean(inputs["dets3d"])) if inputs["dets3d"] else 0.0,
         "mixed_per_sync": (after["gaam"] - before["gaam"]) / n_sync if gaam_on else None,

@@ -221,7 +221,7 @@ class FusionPolyNode(Node):
         self.classes = ClassMap(s.class_names)
         self.tracker = FusionPolyTracker(load_tracker_config(s.tracker_config))
         self.buffer = TimestampBuffer(s.cameras, s.sync_tolerance, s.async_window, s.max_latency,
-                                      use_async=self.tracker.cfg.switches["use_async"], reset_jump=s.reset_jump)
+                                      use_async=self.tracker.cfg.switches.use_async, reset_jump=s.reset_jump)
         self.poses = PoseBuffer(max_extrapolation=s.pose_max_extrapolation)
         self.registry = CameraRegistry()
         for cam, matrix in s.extrinsics.items():

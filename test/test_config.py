@@ -1,11 +1,13 @@
 """Tracker configuration: the shipped file, its reference numbers, and clear errors for bad files."""
 import copy
+from dataclasses import fields
 
 import numpy as np
 import pytest
 import yaml
 
-from fusion_poly_ros.core.config import ConfigError, default_config, default_config_path, from_dict, load_config
+from fusion_poly_ros.core.config import (SECTIONS, ClassParams, ConfigError, Switches, default_config,
+                                         default_config_path, from_dict, load_config)
 from fusion_poly_ros.core.types import CLASS_INDEX, CLASSES
 
 
@@ -41,8 +43,10 @@ def test_shipped_config_loads_with_reference_numbers():
     np.testing.assert_array_equal(p.max_age, [100] * 7)
     assert p.max_age.dtype == np.int64 and p.alpha.dtype == np.float64
     assert p.motion_model == ("BICYCLE", "CTRV", "CTRV", "BICYCLE", "CTRV", "CV", "CTRV")
-    assert cfg.association["center_gate"] == 3.0 and cfg.association["nms_gate"] == 5.0
-    assert cfg.switches == {"use_async": True, "facm": True, "fate": True, "gaam": True}
+    assert cfg.association.center_gate == 3.0 and cfg.association.nms_gate == 5.0
+    assert cfg.switches == Switches(use_async=True, facm=True, fate=True, gaam=True)
+    assert (cfg.gaam.max_nfev, cfg.gaam.prior_sigma_position, cfg.gaam.prior_sigma_size) == (40, 2.0, 0.2)
+    assert cfg.fate.camera_motion_update is False and cfg.timing.q_reference_dt == 0.5
     assert cfg.official_compat is False
     assert load_config(default_config_path()).classes.alpha.tolist() == p.alpha.tolist()
 
@@ -102,8 +106,8 @@ def test_unreadable_and_malformed_files(tmp_path):
 def test_with_switches_returns_a_changed_copy():
     cfg = default_config()
     off = cfg.with_switches(facm=False, gaam=False)
-    assert off.switches == {"use_async": True, "facm": False, "fate": True, "gaam": False}
-    assert cfg.switches["facm"] is True and cfg.raw["switches"]["facm"] is True   # original untouched
+    assert off.switches == Switches(use_async=True, facm=False, fate=True, gaam=False)
+    assert cfg.switches.facm is True and cfg.raw["switches"]["facm"] is True   # original untouched
     np.testing.assert_array_equal(off.classes.alpha, cfg.classes.alpha)
     assert off.source == cfg.source
     with pytest.raises(ConfigError, match="switches.warp"):
@@ -116,3 +120,80 @@ def test_every_class_is_present_in_class_order():
     p = default_config().classes
     for key in ("alpha", "theta_fm", "sigma_sync", "max_age"):
         assert len(getattr(p, key)) == len(CLASSES)
+
+
+def test_config_is_frozen_and_raw_round_trips(raw):
+    cfg = default_config()
+    with pytest.raises(AttributeError):
+        cfg.timing.max_dt = 1.0
+    with pytest.raises(ValueError):
+        cfg.classes.alpha[0] = 0.1                         # per-class arrays are read-only
+    again = from_dict(cfg.raw)
+    assert again.raw == cfg.raw == raw                     # the dataclasses hold every value of the file
+    edited = cfg.raw
+    edited["timing"]["max_dt"] = 3.0
+    assert cfg.timing.max_dt == 2.0                        # raw is a new dict every time
+
+
+# ------------------------------------------------------------------ ranges
+
+def _keys():
+    """(path, spec) of every value of the file: section keys, official_compat and one class's keys."""
+    out = [(("official_compat",), None)]
+    for name, section in SECTIONS.items():
+        out += [((name, f.name), f.metadata["spec"]) for f in fields(section)]
+    return out + [(("classes", "bicycle", f.name), f.metadata["spec"]) for f in fields(ClassParams)]
+
+
+def _outside(spec) -> list:
+    """Values just outside the spec: below and above a numeric range, an unknown choice, a non-bool."""
+    if spec is None or spec.kind is bool:
+        return [1]
+    if spec.choices:
+        return ["nonsense"]
+    low = spec.low if spec.above else spec.low - (1 if spec.kind is int else 1e-9)
+    high = spec.high + 1 if spec.kind is int else spec.high * (1 + 1e-9) + 1e-9
+    return [spec.kind(low), spec.kind(high)]
+
+
+def _set(raw: dict, path: tuple, value):
+    body = raw
+    for key in path[:-1]:
+        body = body[key]
+    body[path[-1]] = value
+
+
+@pytest.mark.parametrize("path,spec", _keys(), ids=lambda v: ".".join(v) if isinstance(v, tuple) else "")
+def test_every_value_out_of_range_is_an_error_naming_key_and_range(raw, path, spec):
+    key = ".".join(path)
+    if spec is not None and spec.kind in (int, float):
+        assert spec.low is not None and spec.high is not None, f"{key} has no range"
+    for value in _outside(spec):
+        msg = _bad(raw, lambda r: _set(r, path, value))
+        assert key in msg and "test.yaml" in msg, msg
+        if spec is not None and spec.kind in (int, float):
+            assert f"{key} = {value!r} is outside {spec.range_text()}" in msg
+
+
+@pytest.mark.parametrize("path,value,message", [
+    (("timing", "q_reference_dt"), 0, "timing.q_reference_dt = 0.0 is outside (0, 10]"),
+    (("classes", "bicycle", "alpha"), 5.0, "classes.bicycle.alpha = 5.0 is outside [0, 1]"),
+    (("classes", "car", "theta_fm"), -0.1, "classes.car.theta_fm = -0.1 is outside [0, 2]"),
+    (("timing", "max_dt"), -1.0, "timing.max_dt = -1.0 is outside (0, 60]"),
+    (("gaam", "max_nfev"), -5, "gaam.max_nfev = -5 is outside [1, 10000]"),
+    (("fate", "gamma"), 0.5, "fate.gamma = 0.5 is outside [1, 1e+15]"),
+    (("classes", "truck", "max_age"), 0, "classes.truck.max_age = 0 is outside [1, 10000]"),
+])
+def test_values_reported_in_the_issue_are_rejected(raw, path, value, message):
+    assert message in _bad(raw, lambda r: _set(r, path, value))
+
+
+def test_range_bounds_are_inclusive_except_where_open(raw):
+    r = copy.deepcopy(raw)
+    r["classes"]["car"].update(alpha=0, beta=1, theta_fm=2, sf_thre_3d=0.0)
+    r["gaam"].update(max_nfev=1, max_shift=0)
+    r["timing"]["q_reference_dt"] = 1e-3
+    cfg = from_dict(r)
+    car = CLASS_INDEX["car"]
+    assert (cfg.classes.alpha[car], cfg.classes.beta[car], cfg.classes.theta_fm[car]) == (0.0, 1.0, 2.0)
+    assert cfg.gaam.max_nfev == 1 and cfg.timing.q_reference_dt == 1e-3

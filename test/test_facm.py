@@ -126,7 +126,7 @@ def test_centre_gate_of_stages_1_and_2(shift, matched):
     det = A.copy()
     det[0] += shift
     rows, cols = match_3d(Detections3D(det[None], None, [0.8], [CAR]), A[None], np.array([CAR]), P.theta_sm,
-                          P.metric, CFG.association["center_gate"])
+                          P.metric, CFG.association.center_gate)
     assert (len(rows) == 1) is matched
 
 

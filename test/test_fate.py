@@ -150,7 +150,7 @@ def test_max_age_deletes_before_the_average_does():
 
 def test_baseline_count_based_deletion():
     cfg = default_config().with_switches(fate=False)
-    max_age = cfg.baseline["max_age"]
+    max_age = cfg.baseline.max_age
     assert max_age == 6
     trk = FusionPolyTracker(cfg)
     s, _ = _only(trk.step(sync_tick(0.0, BOX, LABEL, scores=[0.05])))

@@ -5,15 +5,25 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fusion_poly_ros.core.gaam import GaamSettings, refine
+from fusion_poly_ros.core.config import default_config
+from fusion_poly_ros.core.gaam import refine
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections3D
 from scene import cameras_at
 
 CAR = CLASS_INDEX["car"]
-# With the shipped prior (0.5 m against a unit-weight 1 - IoU residual) the image term is weak: a 0.4 m
-# error shrinks by only ~10 %. These tests use a prior of 5 m, where the 2D box dominates at 15 m.
+SHIPPED = default_config().gaam    # config/nuscenes.yaml: the only source of GAAM settings
+# With the shipped prior (2 m against a unit-weight 1 - IoU residual) a 0.4 m error of a box at 15 m shrinks by
+# 35-85 % across the image plane. The convergence tests use a prior of 5 m, where the 2D box dominates.
 WEAK_PRIOR = 5.0
+# max_nfev buys max_nfev // (d + 1) LM iterations: the shipped 40 are 10 for the centre-only state but 5 for
+# the full state. The convergence test gives both states 10.
+TEN_ITERATIONS = {"xyz": 10 * 4, "full": 10 * 8}
+
+
+def _settings(**changes):
+    """The shipped GAAM settings with some fields changed."""
+    return replace(SHIPPED, **changes)
 
 
 def _truth(n, rng, bearing=(-25, 25), dist=(8, 35)):
@@ -64,7 +74,8 @@ def test_displaced_box_moves_toward_the_truth(solver, state):
         start[0, :3] += offset
         stats = Counter()
         out = refine(_dets(start), box2d, cam_index, cams,
-                     GaamSettings(solver=solver, state=state, prior_sigma_position=WEAK_PRIOR), stats)
+                     _settings(solver=solver, state=state, prior_sigma_position=WEAK_PRIOR,
+                               max_nfev=TEN_ITERATIONS[state]), stats)
         perp0, along0 = _split(start[:, :3] - truth[:, :3], truth, cams, cam_index)
         perp1, along1 = _split(out.boxes[:, :3] - truth[:, :3], truth, cams, cam_index)
         assert perp1[0] < 0.6 * perp0[0], offset
@@ -86,9 +97,9 @@ def test_many_boxes_shrink_on_average_even_with_the_shipped_prior(solver):
     start = truth.copy()
     start[:, :3] += rng.normal(0, 0.3, (30, 3))
     perp0, _ = _split(start[:, :3] - truth[:, :3], truth, cams, cam_index)
-    weak = refine(_dets(start), box2d, cam_index, cams, GaamSettings(solver=solver, prior_sigma_position=WEAK_PRIOR),
+    weak = refine(_dets(start), box2d, cam_index, cams, _settings(solver=solver, prior_sigma_position=WEAK_PRIOR),
                   Counter())
-    shipped = refine(_dets(start), box2d, cam_index, cams, GaamSettings(solver=solver), Counter())
+    shipped = refine(_dets(start), box2d, cam_index, cams, _settings(solver=solver), Counter())
     perp_weak, _ = _split(weak.boxes[:, :3] - truth[:, :3], truth, cams, cam_index)
     perp_shipped, _ = _split(shipped.boxes[:, :3] - truth[:, :3], truth, cams, cam_index)
     assert perp_weak.mean() < 0.6 * perp0.mean()
@@ -105,7 +116,7 @@ def test_batch_in_several_cameras_equals_each_box_alone():
     start[:, :3] += rng.normal(0, 0.3, (len(truth), 3))
     perp0, _ = _split(start[:, :3] - truth[:, :3], truth, cams, cam_index)
     for solver in ("lm", "trf"):
-        settings = GaamSettings(solver=solver, prior_sigma_position=WEAK_PRIOR)
+        settings = _settings(solver=solver, prior_sigma_position=WEAK_PRIOR)
         stats = Counter()
         batch = refine(_dets(start), box2d, cam_index, cams, settings, stats)
         alone = np.vstack([refine(_dets(start[i:i + 1]), box2d[i:i + 1], cam_index[i:i + 1], cams, settings,
@@ -129,12 +140,12 @@ def test_diverging_solution_is_rejected_and_counted():
     cams, cam_index, box2d = _targets(side)
     for solver in ("lm", "trf"):
         stats = Counter()
-        out = refine(_dets(truth), box2d, cam_index, cams, GaamSettings(solver=solver, prior_sigma_position=1e3),
+        out = refine(_dets(truth), box2d, cam_index, cams, _settings(solver=solver, prior_sigma_position=1e3),
                      stats)
         np.testing.assert_array_equal(out.boxes, truth)
         assert stats == Counter({"gaam_refined": 0, "gaam_rejected": 1}), solver
         moved = refine(_dets(truth), box2d, cam_index, cams,
-                       GaamSettings(solver=solver, prior_sigma_position=1e3, max_shift=100.0), Counter())
+                       _settings(solver=solver, prior_sigma_position=1e3, max_shift=100.0), Counter())
         assert np.linalg.norm(moved.boxes[0, :3] - truth[0, :3]) > 2.0
 
 
@@ -146,7 +157,7 @@ def test_invalid_or_disjoint_projection_keeps_the_box_and_is_counted():
     far[1] = [1400, 50, 1500, 120]                                # nowhere near the projection
     for solver in ("lm", "trf"):
         stats = Counter()
-        out = refine(_dets(truth), far, np.array([back, cam_index[1]]), cams, GaamSettings(solver=solver), stats)
+        out = refine(_dets(truth), far, np.array([back, cam_index[1]]), cams, _settings(solver=solver), stats)
         np.testing.assert_array_equal(out.boxes, truth)
         assert stats == Counter({"gaam_refined": 0, "gaam_rejected": 2}), solver
 
@@ -158,7 +169,7 @@ def test_integer_projection_leaves_boxes_unchanged():
     start = truth.copy()
     start[:, :3] += rng.normal(0, 0.3, (30, 3))
     for solver in ("lm", "trf"):
-        settings = GaamSettings(solver=solver, integer_projection=True, prior_sigma_position=WEAK_PRIOR)
+        settings = _settings(solver=solver, integer_projection=True, prior_sigma_position=WEAK_PRIOR)
         out = refine(_dets(start), np.floor(box2d), cam_index, cams, settings, Counter())
         shift = np.linalg.norm(out.boxes[:, :3] - start[:, :3], axis=1)
         assert np.mean(shift < 1e-3) >= 0.9 and shift.max() < 0.2
@@ -169,5 +180,5 @@ def test_integer_projection_leaves_boxes_unchanged():
 
 def test_empty_input():
     stats = Counter()
-    out = refine(Detections3D.empty(), np.zeros((0, 4)), np.zeros(0, int), (), GaamSettings(), stats)
+    out = refine(Detections3D.empty(), np.zeros((0, 4)), np.zeros(0, int), (), _settings(), stats)
     assert len(out) == 0 and not stats

@@ -91,6 +91,19 @@ def test_async_ticks_are_ignored_when_switched_off():
     assert len(by_stamp[2.0]) == 0 and by_stamp[2.5].id.tolist() == [0, 1, 2]
 
 
+def test_camera_motion_update_is_a_switch_off_in_the_shipped_config():
+    ticks = _scene(with_async=True)
+    trk, off = _run(ticks)
+    assert trk.stats["camera_motion_updates_skipped"] == 18 and "camera_motion_updates" not in trk.stats
+    raw = default_config().raw
+    raw["fate"].update(camera_motion_update=True, gamma=1.0)
+    trk, on = _run(ticks, from_dict(raw))
+    assert trk.stats["camera_motion_updates"] > 0 and "camera_motion_updates_skipped" not in trk.stats
+    assert ticks[1].stamp == 0.25 and not ticks[1].sync                    # the first async tick
+    np.testing.assert_array_equal(on[0].boxes, off[0].boxes)
+    assert np.abs(on[1].boxes[:, :3] - off[1].boxes[:, :3]).max() > 0.01   # the 2D centres moved the tracks
+
+
 # ------------------------------------------------------------------ determinism and reset
 
 def test_two_runs_are_identical_and_reset_starts_over():
@@ -218,7 +231,7 @@ def test_default_uses_real_dt(gap):
 def test_long_gap_is_clipped_to_max_dt_and_counted():
     cfg = default_config()
     moved, trk = _trailer_after(cfg, 5.0)
-    assert moved == pytest.approx(4.0 * cfg.timing["max_dt"])
+    assert moved == pytest.approx(4.0 * cfg.timing.max_dt)
     assert trk.stats["dt_clipped"] == 1
 
 

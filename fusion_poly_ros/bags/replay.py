@@ -97,7 +97,7 @@ class _BagReplay:
 
     def __init__(self, bag: str, cameras: Sequence[str], config: TrackerConfig, settings: ReplaySettings) -> None:
         self.bag, self.settings = bag, settings
-        kwargs = {"use_async": bool(config.switches["use_async"]), **settings.buffer}
+        kwargs = {"use_async": config.switches.use_async, **settings.buffer}
         self.buffer = TimestampBuffer(cameras, **kwargs)
         self.poses = PoseBuffer(max_extrapolation=settings.max_pose_extrapolation)
         self.registry = CameraRegistry()

@@ -1,10 +1,14 @@
-"""Tracker configuration: YAML -> validated dataclass with per-class parameter arrays."""
+"""Tracker configuration: frozen dataclasses filled from YAML by a strict loader.
+
+config/nuscenes.yaml is the only source of values: the dataclasses below have no defaults. Each field
+declares its kind and its allowed range (or choices); the loader turns an unknown key, a missing key or
+class, a wrong type or a value out of range into a ConfigError naming the key (and the range).
+"""
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -13,58 +17,172 @@ import yaml
 from .types import CLASSES
 
 MOTION_MODELS = ("CV", "CA", "CTRV", "CTRA", "BICYCLE")
-SECTIONS: dict[str, dict[str, type]] = {
-    "switches": {"use_async": bool, "facm": bool, "fate": bool, "gaam": bool},
-    "timing": {"q_reference_dt": float, "max_dt": float, "compat_dt_async": float, "compat_dt_sync": float},
-    "gaam": {"state": str, "integer_projection": bool, "max_nfev": int, "max_shift": float,
-             "max_rel_size_change": float, "prior_sigma_position": float,
-             "prior_sigma_size": float, "prior_sigma_yaw": float, "solver": str},
-    "association": {"center_gate": float, "nms_gate": float, "camera_time_shift": bool},
-    "fate": {"gamma": float, "camera_center_std_px": float, "punish_num": int},
-    "baseline": {"max_age": int, "min_hit": int},
-}
-CLASS_KEYS: dict[str, type] = {
-    "motion_model": str, "sf_thre_3d": float, "nms_metric": str, "nms_thre": float, "nms_scale": float,
-    "fusion_thre": float, "metric": str, "theta_fm": float, "theta_sm": float, "theta_tm": float,
-    "theta_async": float, "sigma_sync": float, "sigma_async": float, "alpha": float, "beta": float,
-    "theta_del": float, "max_age": int, "min_hit": int, "score_decay": float,
-}
-CHOICES = {
-    ("gaam", "state"): ("xyz", "full"),
-    ("gaam", "solver"): ("lm", "trf"),
-    ("class", "motion_model"): MOTION_MODELS,
-    ("class", "nms_metric"): ("agiou_bev", "iou_bev"),
-    ("class", "metric"): ("agiou_3d", "agiou_bev"),
-}
 
 
 class ConfigError(ValueError):
     """A configuration file that cannot be used, with the offending key in the message."""
 
 
-class ClassParams(SimpleNamespace):
-    """Per-class parameters: arrays indexed by class id (string ones as tuples)."""
+@dataclass(frozen=True)
+class Spec:
+    """What one config value may be: its kind, and a closed range (open at the bottom if `above`) or choices."""
+
+    kind: type
+    low: float | None = None
+    high: float | None = None
+    above: bool = False
+    choices: tuple[str, ...] = ()
+
+    def range_text(self) -> str:
+        return f"{'(' if self.above else '['}{self.low:g}, {self.high:g}]"
+
+    def _above_low(self, value: float) -> bool:
+        return value > self.low if self.above else value >= self.low
+
+    def check(self, value: Any, where: str) -> Any:
+        """The value coerced to the kind; ConfigError naming `where` if it is of the wrong kind or out of range."""
+        value = _coerce(value, self.kind, where)
+        if self.choices and value not in self.choices:
+            raise ConfigError(f"{where} must be one of {self.choices}, got {value!r}")
+        if self.low is not None and not (self._above_low(value) and value <= self.high):
+            raise ConfigError(f"{where} = {value!r} is outside {self.range_text()}")
+        return value
 
 
-@dataclass
+def _flag() -> Any:
+    return field(metadata={"spec": Spec(bool)})
+
+
+def _number(low: float, high: float, above: bool = False) -> Any:
+    """A finite number in [low, high] ((low, high] if `above`)."""
+    return field(metadata={"spec": Spec(float, low, high, above)})
+
+
+def _count(low: int, high: int) -> Any:
+    return field(metadata={"spec": Spec(int, low, high)})
+
+
+def _choice(*options: str) -> Any:
+    return field(metadata={"spec": Spec(str, choices=options)})
+
+
+@dataclass(frozen=True)
+class Switches:
+    """The paper's ablation switches (Exp0..Exp7)."""
+
+    use_async: bool = _flag()
+    facm: bool = _flag()
+    fate: bool = _flag()
+    gaam: bool = _flag()
+
+
+@dataclass(frozen=True)
+class Timing:
+    q_reference_dt: float = _number(0, 10, above=True)    # s
+    max_dt: float = _number(0, 60, above=True)            # s
+    compat_dt_async: float = _number(0, 10, above=True)   # s
+    compat_dt_sync: float = _number(0, 10, above=True)    # s
+
+
+@dataclass(frozen=True)
+class GaamSettings:
+    """GAAM: solver, optimised state, budget, acceptance bounds and the Gaussian prior."""
+
+    state: str = _choice("xyz", "full")
+    integer_projection: bool = _flag()
+    max_nfev: int = _count(1, 10000)
+    max_shift: float = _number(0, 100)                    # m
+    max_rel_size_change: float = _number(0, 1)
+    prior_sigma_position: float = _number(0, 1000, above=True)   # m
+    prior_sigma_size: float = _number(0, 100, above=True)        # relative
+    prior_sigma_yaw: float = _number(0, 10, above=True)          # rad
+    solver: str = _choice("lm", "trf")
+
+
+@dataclass(frozen=True)
+class Association:
+    center_gate: float = _number(0, 100, above=True)      # m
+    nms_gate: float = _number(0, 100, above=True)         # m
+    camera_time_shift: bool = _flag()
+
+
+@dataclass(frozen=True)
+class Fate:
+    camera_motion_update: bool = _flag()
+    gamma: float = _number(1, 1e15)
+    camera_center_std_px: float = _number(0, 1000, above=True)
+    punish_num: int = _count(0, 1000)
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """The count-based lifecycle of Poly-MOT, used when switches.fate is false."""
+
+    max_age: int = _count(1, 10000)
+    min_hit: int = _count(1, 1000)
+
+
+@dataclass(frozen=True, eq=False)
+class ClassParams:
+    """Per-class parameters indexed by class id: read-only arrays (int64 or float64), strings as tuples."""
+
+    motion_model: tuple[str, ...] = _choice(*MOTION_MODELS)
+    sf_thre_3d: np.ndarray = _number(0, 1)
+    nms_metric: tuple[str, ...] = _choice("agiou_bev", "iou_bev")
+    nms_thre: np.ndarray = _number(0, 1)
+    nms_scale: np.ndarray = _number(0, 10, above=True)
+    fusion_thre: np.ndarray = _number(0, 1)               # limit on 1 - IoU2D
+    metric: tuple[str, ...] = _choice("agiou_3d", "agiou_bev")
+    theta_fm: np.ndarray = _number(0, 2)                  # limits on 1 - A-gIoU
+    theta_sm: np.ndarray = _number(0, 2)
+    theta_tm: np.ndarray = _number(0, 1)                  # limits on 1 - IoU2D
+    theta_async: np.ndarray = _number(0, 1)
+    sigma_sync: np.ndarray = _number(0, 1)
+    sigma_async: np.ndarray = _number(0, 1)
+    alpha: np.ndarray = _number(0, 1)
+    beta: np.ndarray = _number(0, 1)
+    theta_del: np.ndarray = _number(0, 1)
+    max_age: np.ndarray = _count(1, 10000)
+    min_hit: np.ndarray = _count(1, 1000)
+    score_decay: np.ndarray = _number(0, 1)
+
+
+SECTIONS: dict[str, type] = {"switches": Switches, "timing": Timing, "gaam": GaamSettings,
+                             "association": Association, "fate": Fate, "baseline": Baseline}
+COMPAT_SPEC = Spec(bool)
+
+
+@dataclass(frozen=True, eq=False)
 class TrackerConfig:
     official_compat: bool
-    switches: dict[str, Any]
-    timing: dict[str, Any]
-    gaam: dict[str, Any]
-    association: dict[str, Any]
-    fate: dict[str, Any]
-    baseline: dict[str, Any]
+    switches: Switches
+    timing: Timing
+    gaam: GaamSettings
+    association: Association
+    fate: Fate
+    baseline: Baseline
     classes: ClassParams
     source: str = "<dict>"
-    raw: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def raw(self) -> dict:
+        """A new plain dict in the YAML layout (edit it and pass it to `from_dict` for a variant)."""
+        out: dict[str, Any] = {"official_compat": self.official_compat}
+        out.update({name: asdict(getattr(self, name)) for name in SECTIONS})
+        p = self.classes
+        out["classes"] = {cls: {f.name: _plain(getattr(p, f.name)[i]) for f in fields(ClassParams)}
+                          for i, cls in enumerate(CLASSES)}
+        return out
 
     def with_switches(self, **switches: bool) -> "TrackerConfig":
-        """A copy with some ablation switches changed."""
-        raw = copy.deepcopy(self.raw)
-        for key, value in switches.items():
-            raw.setdefault("switches", {})[key] = value
+        """A copy with some ablation switches changed (validated like a file)."""
+        raw = self.raw
+        raw["switches"].update(switches)
         return from_dict(raw, self.source)
+
+
+def _plain(value: Any) -> Any:
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def _coerce(value: Any, kind: type, where: str) -> Any:
@@ -77,7 +195,7 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         return value
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ConfigError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
     if not isinstance(value, str):
@@ -85,68 +203,63 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
     return value
 
 
-def _section(raw: dict, name: str, source: str) -> dict:
-    spec = SECTIONS[name]
-    body = raw.get(name)
+def _mapping(body: Any, known: list[str], name: str, source: str, what: str = "key") -> dict:
+    """`body` checked to be a mapping holding exactly the `known` keys."""
     if not isinstance(body, dict):
-        raise ConfigError(f"{source}: missing section '{name}'")
-    unknown = sorted(set(body) - set(spec))
+        raise ConfigError(f"{source}: {name} must be a mapping")
+    unknown = sorted(set(body) - set(known), key=str)
     if unknown:
-        raise ConfigError(f"{source}: unknown key '{name}.{unknown[0]}' (known: {', '.join(spec)})")
-    out = {}
-    for key, kind in spec.items():
-        if key not in body:
-            raise ConfigError(f"{source}: missing key '{name}.{key}'")
-        out[key] = _coerce(body[key], kind, f"{source}: {name}.{key}")
-        allowed = CHOICES.get((name, key))
-        if allowed and out[key] not in allowed:
-            raise ConfigError(f"{source}: {name}.{key} must be one of {allowed}, got {out[key]!r}")
-    return out
+        raise ConfigError(f"{source}: unknown {what} '{name}.{unknown[0]}' (known: {', '.join(known)})")
+    missing = [k for k in known if k not in body]
+    if missing:
+        raise ConfigError(f"{source}: missing {what} '{name}.{missing[0]}'")
+    return body
+
+
+def _section(raw: dict, name: str, source: str) -> Any:
+    if not isinstance(raw.get(name), dict):
+        raise ConfigError(f"{source}: missing section '{name}'")
+    kind = SECTIONS[name]
+    body = _mapping(raw[name], [f.name for f in fields(kind)], name, source)
+    return kind(**{f.name: f.metadata["spec"].check(body[f.name], f"{source}: {name}.{f.name}")
+                   for f in fields(kind)})
 
 
 def _classes(raw: dict, source: str) -> ClassParams:
-    body = raw.get("classes")
-    if not isinstance(body, dict):
+    if not isinstance(raw.get("classes"), dict):
         raise ConfigError(f"{source}: missing section 'classes'")
-    unknown = sorted(set(body) - set(CLASSES))
-    if unknown:
-        raise ConfigError(f"{source}: unknown class 'classes.{unknown[0]}' (known: {', '.join(CLASSES)})")
-    missing = [c for c in CLASSES if c not in body]
-    if missing:
-        raise ConfigError(f"{source}: missing class 'classes.{missing[0]}'")
-    values: dict[str, list] = {k: [] for k in CLASS_KEYS}
+    body = _mapping(raw["classes"], list(CLASSES), "classes", source, what="class")
+    keys = [f.name for f in fields(ClassParams)]
+    values: dict[str, list] = {k: [] for k in keys}
     for cls in CLASSES:
-        entry = body[cls]
-        if not isinstance(entry, dict):
-            raise ConfigError(f"{source}: classes.{cls} must be a mapping")
-        extra = sorted(set(entry) - set(CLASS_KEYS))
-        if extra:
-            raise ConfigError(f"{source}: unknown key 'classes.{cls}.{extra[0]}'")
-        for key, kind in CLASS_KEYS.items():
-            if key not in entry:
-                raise ConfigError(f"{source}: missing key 'classes.{cls}.{key}'")
-            value = _coerce(entry[key], kind, f"{source}: classes.{cls}.{key}")
-            allowed = CHOICES.get(("class", key))
-            if allowed and value not in allowed:
-                raise ConfigError(f"{source}: classes.{cls}.{key} must be one of {allowed}, got {value!r}")
-            values[key].append(value)
-    strings = {k: tuple(values.pop(k)) for k in ("motion_model", "nms_metric", "metric")}
-    arrays = {k: np.asarray(v, dtype=np.int64 if CLASS_KEYS[k] is int else np.float64) for k, v in values.items()}
-    return ClassParams(**arrays, **strings)
+        entry = _mapping(body[cls], keys, f"classes.{cls}", source)
+        for f in fields(ClassParams):
+            values[f.name].append(f.metadata["spec"].check(entry[f.name], f"{source}: classes.{cls}.{f.name}"))
+    return ClassParams(**{f.name: _column(values[f.name], f.metadata["spec"].kind) for f in fields(ClassParams)})
+
+
+def _column(values: list, kind: type) -> Any:
+    if kind is str:
+        return tuple(values)
+    array = np.asarray(values, dtype=np.int64 if kind is int else np.float64)
+    array.flags.writeable = False
+    return array
 
 
 def from_dict(raw: dict, source: str = "<dict>") -> TrackerConfig:
-    """Validate a parsed config; unknown keys and missing classes are errors."""
+    """Validate a parsed config; unknown keys, missing keys or classes and values out of range are errors."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{source}: the top level must be a mapping")
     top = {"official_compat", "classes", *SECTIONS}
-    unknown = sorted(set(raw) - top)
+    unknown = sorted(set(raw) - top, key=str)
     if unknown:
         raise ConfigError(f"{source}: unknown key '{unknown[0]}' (known: {', '.join(sorted(top))})")
-    compat = _coerce(raw.get("official_compat", False), bool, f"{source}: official_compat")
+    if "official_compat" not in raw:
+        raise ConfigError(f"{source}: missing key 'official_compat'")
+    compat = COMPAT_SPEC.check(raw["official_compat"], f"{source}: official_compat")
     sections = {name: _section(raw, name, source) for name in SECTIONS}
     return TrackerConfig(official_compat=compat, classes=_classes(raw, source), source=source,
-                         raw=copy.deepcopy(raw), **sections)
+                         **sections)
 
 
 def load_config(path: str | Path) -> TrackerConfig:
@@ -168,4 +281,5 @@ def default_config_path() -> Path:
 
 
 def default_config() -> TrackerConfig:
+    """The shipped config/nuscenes.yaml."""
     return load_config(default_config_path())

@@ -25,12 +25,12 @@ class Lifecycle:
 
     def __init__(self, cfg: TrackerConfig):
         self.cfg = cfg
-        self.on = cfg.switches["fate"]
+        self.on = cfg.switches.fate
         p = cfg.classes
         self.sigma = {True: p.sigma_sync, False: p.sigma_async}
         self.alpha, self.beta, self.theta_del = p.alpha, p.beta, p.theta_del
-        self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline["max_age"])
-        self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline["min_hit"])
+        self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline.max_age)
+        self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline.min_hit)
         self.score_decay = p.score_decay
 
     def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray) -> np.ndarray:

@@ -11,12 +11,12 @@ vectorised pass.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
+from .config import GaamSettings
 from .geometry import corners, iou_2d_pairs
 from .projection import BOX_EDGES, clip_candidates, project_boxes_multi
 from .types import CameraView, Detections3D
@@ -25,19 +25,6 @@ STATE_COLUMNS = {"xyz": np.array([0, 1, 2]), "full": np.array([0, 1, 2, 3, 4, 5,
 _COORD = np.array([0, 1, 0, 1])          # coordinate (u or v) of each image-box bound
 _OTHER = np.array([1, 0, 1, 0])          # the other coordinate
 _SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # lower bounds grow inwards, upper bounds outwards
-
-
-@dataclass(frozen=True)
-class GaamSettings:
-    state: str = "xyz"
-    integer_projection: bool = False
-    max_nfev: int = 60
-    max_shift: float = 2.0
-    max_rel_size_change: float = 0.3
-    prior_sigma_position: float = 0.5
-    prior_sigma_size: float = 0.1
-    prior_sigma_yaw: float = 0.2
-    solver: str = "lm"
 
 
 class _Problem:

@@ -11,7 +11,7 @@ from . import motion
 from .config import TrackerConfig
 from .facm import CameraMatches, match_2d, match_3d
 from .fate import Lifecycle
-from .gaam import GaamSettings, refine
+from .gaam import refine
 from .kalman import kf_predict_cov, kf_update
 from .preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
 from .projection import camera_points
@@ -62,8 +62,7 @@ class FusionPolyTracker:
         self.cfg = config
         self.params = config.classes
         self.life = Lifecycle(config)
-        g = config.gaam
-        self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
+        self.gaam = config.gaam
         self._noise = self._noise_tables()
         self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
         self.reset()
@@ -86,7 +85,7 @@ class FusionPolyTracker:
         if self.last_stamp is not None and not tick.stamp > self.last_stamp:
             self.stats["tick_not_after_previous"] += 1
             return self.last_output
-        if not tick.sync and not self.cfg.switches["use_async"]:
+        if not tick.sync and not self.cfg.switches.use_async:
             self.stats["async_tick_ignored"] += 1
             return self.last_output
         self.stats["sync_ticks" if tick.sync else "async_ticks"] += 1
@@ -116,11 +115,11 @@ class FusionPolyTracker:
     def _dt(self, tick: Tick) -> float:
         if self.cfg.official_compat:
             t = self.cfg.timing
-            return t["compat_dt_async"] if self.cfg.switches["use_async"] else t["compat_dt_sync"]
+            return t.compat_dt_async if self.cfg.switches.use_async else t.compat_dt_sync
         dt = 0.0 if self.last_stamp is None else tick.stamp - self.last_stamp
-        if dt > self.cfg.timing["max_dt"]:
+        if dt > self.cfg.timing.max_dt:
             self.stats["dt_clipped"] += 1
-            dt = self.cfg.timing["max_dt"]
+            dt = self.cfg.timing.max_dt
         return dt
 
     def _predict(self, tick: Tick) -> None:
@@ -131,7 +130,7 @@ class FusionPolyTracker:
             return
         dt = self._dt(tick)
         grow_cov = tick.sync or not self.cfg.official_compat
-        q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing["q_reference_dt"]
+        q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing.q_reference_dt
         for model, idx in self._model_groups():
             d = motion.STATE_DIM[model]
             X, F = motion.predict(model, tr.X[idx, :d], dt)
@@ -150,32 +149,32 @@ class FusionPolyTracker:
         # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
         fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
         pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
-                                                       self.cfg.association["nms_gate"]))
+                                                       self.cfg.association.nms_gate))
         mix = fused.mix
-        if sw["gaam"] and len(mix):
+        if sw.gaam and len(mix):
             mix = self._timed("gaam", refine, mix, fused.mix_box2d, fused.mix_camera, cameras, self.gaam, self.stats)
         groups = [(mix, fused.mix_s2d, p.theta_fm, UpdateKind.MIX), (pure3d, np.zeros(len(pure3d)), p.theta_sm,
                                                                     UpdateKind.LIDAR)]
-        if not sw["facm"]:
+        if not sw.facm:
             groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))], p.theta_fm,
                        UpdateKind.LIDAR)]
         free = np.ones(len(self.tracks), dtype=bool)
         prior = self._track_output(np.arange(len(self.tracks)))   # unmatched tracks keep it through the stages
         births = []
         for stage, (d, s2d, limit, kind) in enumerate(groups, start=1):
-            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw["facm"])
+            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw.facm)
             self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
             free[cols] = False
             unmatched = np.ones(len(d), dtype=bool)
             unmatched[rows] = False
             births.append((d.subset(unmatched), s2d[unmatched], kind))
-        if sw["facm"]:
+        if sw.facm:
             self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
         for d, s2d, kind in births:
             self._birth(d, s2d, kind)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
-        if self.cfg.switches["facm"]:
+        if self.cfg.switches.facm:
             n = len(self.tracks)
             self._timed("async", self._stage_2d, tick, cameras, tuple(c.dets for c in cameras),
                         self._track_output(np.arange(n)), np.ones(n, dtype=bool), self.params.theta_async, False)
@@ -185,7 +184,7 @@ class FusionPolyTracker:
         idx = np.flatnonzero(free)
         metric = self.params.metric if facm else ("agiou_3d",) * len(CLASSES)
         rows, cols = match_3d(dets, prior_boxes[idx], self.tracks.label[idx], limit, metric,
-                              self.cfg.association["center_gate"])
+                              self.cfg.association.center_gate)
         return rows, idx[cols]
 
     def _stage_2d(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray], free: np.ndarray,
@@ -194,7 +193,7 @@ class FusionPolyTracker:
         if not len(idx):
             return
         boxes, vel = prior[0][idx], prior[1][idx]
-        shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
+        shift = self.cfg.association.camera_time_shift and not self.cfg.official_compat
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
                      self.gaam.integer_projection)
         if not len(m.track):
@@ -225,12 +224,13 @@ class FusionPolyTracker:
         self._record_hit(rows, kind)
 
     def _camera_motion_update(self, rows, m: CameraMatches, local, cameras, dets2d) -> None:
-        """Async: the best camera's 2D box centre updates the position with R = gamma C (none if gamma is huge)."""
-        std = self.cfg.fate["camera_center_std_px"]
-        var = self.cfg.fate["gamma"] * std * std
-        if var >= 1e9:
+        """Async: the best camera's 2D box centre updates the position with R = gamma C, if
+        fate.camera_motion_update is on (else the matched tracks are counted as skipped)."""
+        fate = self.cfg.fate
+        if not fate.camera_motion_update:
             self.stats["camera_motion_updates_skipped"] += len(rows)
             return
+        var = fate.gamma * fate.camera_center_std_px * fate.camera_center_std_px
         order = np.lexsort((-m.score, m.track))
         first = order[np.r_[True, m.track[order][1:] != m.track[order][:-1]]]
         tr = self.tracks
@@ -286,7 +286,7 @@ class FusionPolyTracker:
         self.stats["tracks_ended"] += int(dead.sum())
         tr.keep(~dead)
         confirmed = tr.hits >= self.life.min_hit[tr.label]
-        report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate["punish_num"]))
+        report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate.punish_num))
         boxes, vel = self._track_output(report)
         born = tr.kind[report] == UpdateKind.BIRTH
         vel[born] = tr.out_velocity[report[born]]

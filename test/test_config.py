@@ -142,7 +142,8 @@ def _keys():
     out = [(("official_compat",), None)]
     for name, section in SECTIONS.items():
         out += [((name, f.name), f.metadata["spec"]) for f in fields(section)]
-    return out + [(("classes", "bicycle", f.name), f.metadata["spec"]) for f in fields(ClassParams)]
+    out += [(("classes", "bicycle", f.name), f.metadata["spec"]) for f in fields(ClassParams)]
+    return [pytest.param(path, spec, id=".".join(path)) for path, spec in out]
 
 
 def _outside(spec) -> list:
@@ -163,7 +164,7 @@ def _set(raw: dict, path: tuple, value):
     body[path[-1]] = value
 
 
-@pytest.mark.parametrize("path,spec", _keys(), ids=lambda v: ".".join(v) if isinstance(v, tuple) else "")
+@pytest.mark.parametrize("path,spec", _keys())
 def test_every_value_out_of_range_is_an_error_naming_key_and_range(raw, path, spec):
     key = ".".join(path)
     if spec is not None and spec.kind in (int, float):

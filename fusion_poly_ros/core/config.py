@@ -154,6 +154,8 @@ COMPAT_SPEC = Spec(bool)
 
 @dataclass(frozen=True, eq=False)
 class TrackerConfig:
+    """The whole tracker configuration; `source` names the file it came from (for messages)."""
+
     official_compat: bool
     switches: Switches
     timing: Timing

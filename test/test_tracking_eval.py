@@ -74,7 +74,7 @@ def gt_submission() -> dict:
 def perturb(base: dict, seed: int) -> dict:
     """Drop, jitter, swap / split identities, re-label, re-score and add false tracks, all at random strengths."""
     rng = np.random.default_rng(seed)
-    p_drop, sigma = rng.uniform(0, 0.4), rng.choice([0.05, 0.3, 0.8, 1.6])
+    p_drop, sigma = rng.uniform(0, 0.4), rng.choice([0.0, 0.05, 0.3, 0.8, 1.6])
     p_swap, p_split, p_flip = rng.uniform(0, 0.4), rng.uniform(0, 0.3), rng.uniform(0, 0.05)
     score_mode = seed % 3 if seed % 10 == 0 else 2     # mostly few distinct scores: fewer devkit passes
     out = {}
@@ -173,17 +173,23 @@ def test_perturbed_submission_gives_the_devkit_numbers(seed, oracle, tables):
 
 
 def _pairs(rows):
-    """Pairs from (frame, obj, hyp, dist, gt_order) rows, class car, score 1."""
+    """Pairs from (frame, obj, hyp, dist, gt_order) rows, class car, score 1, several boxes per frame."""
     a = np.array(rows, dtype=np.float64)
     i = lambda k: a[:, k].astype(np.int64)   # noqa: E731
-    return Pairs(i(0), i(1), i(2), a[:, 3], i(4), np.full(len(a), 2), np.ones(len(a)))
+    return Pairs(i(0), i(1), i(2), a[:, 3], i(4), np.full(len(a), 2), np.ones(len(a)), a[:, 3], i(0),
+                 np.full(len(a), 2))
+
+
+def _match(pairs, n_obj, n_hyp):
+    many = np.full((int(pairs.frame.max()) + 1, 1), 2)
+    return match_lanes(pairs, np.ones(len(pairs), dtype=np.int64), n_obj, n_hyp, many)
 
 
 def test_matching_keeps_valid_previous_matches_then_assigns_and_counts_switches():
     pairs = _pairs([(0, 0, 0, 0.5, 0), (0, 0, 1, 1.0, 0), (0, 1, 1, 0.3, 1),      # optimal: o0-h0, o1-h1
                     (1, 0, 1, 0.1, 0), (1, 0, 0, 1.5, 0), (1, 1, 1, 0.2, 1),      # both keep their hypothesis
                     (2, 0, 1, 0.5, 0)])                                             # o0 takes h1: a switch
-    m = match_lanes(pairs, np.ones(len(pairs), dtype=np.int64), n_obj=2, n_hyp=2)
+    m = _match(pairs, n_obj=2, n_hyp=2)
     got = sorted(zip(m.frame.tolist(), m.obj.tolist(), m.hyp.tolist(), m.switch.tolist()))
     assert got == [(0, 0, 0, False), (0, 1, 1, False), (1, 0, 0, False), (1, 1, 1, False), (2, 0, 1, True)]
 
@@ -191,14 +197,14 @@ def test_matching_keeps_valid_previous_matches_then_assigns_and_counts_switches(
 def test_matching_prefers_more_matches_over_a_shorter_single_one():
     # o0-h0 is the shortest pair, but o0-h1 + o1-h0 matches both objects
     pairs = _pairs([(0, 0, 0, 0.1, 0), (0, 0, 1, 1.9, 0), (0, 1, 0, 1.9, 1)])
-    m = match_lanes(pairs, np.ones(3, dtype=np.int64), n_obj=2, n_hyp=2)
+    m = _match(pairs, n_obj=2, n_hyp=2)
     assert sorted(zip(m.obj.tolist(), m.hyp.tolist())) == [(0, 1), (1, 0)]
 
 
 def test_an_object_claims_its_previous_hypothesis_in_frame_order():
     # both objects were last matched to h0 (o1 took it over in frame 1); in frame 2 the first object in the frame keeps it
     pairs = _pairs([(0, 0, 0, 0.2, 0), (1, 1, 0, 0.2, 0), (2, 1, 0, 0.9, 0), (2, 0, 0, 0.1, 1)])
-    m = match_lanes(pairs, np.ones(4, dtype=np.int64), n_obj=2, n_hyp=1)
+    m = _match(pairs, n_obj=2, n_hyp=1)
     assert list(zip(m.frame.tolist(), m.obj.tolist(), m.switch.tolist())) == [(0, 0, False), (1, 1, False),
                                                                               (2, 1, False)]
 
@@ -249,3 +255,15 @@ def test_eval_cli_writes_the_devkit_schema_with_either_engine(tmp_path):
     details = [json.loads((tmp_path / e / DETAILS_JSON).read_text()) for e in ("devkit", "fast")]
     assert details_differences(*details) == []
     assert set(details[1]["car"]) == set(details[0]["car"])
+
+
+def test_a_new_id_in_every_frame_reaches_no_recall_threshold(oracle, tables):
+    # every association after the first frame is a switch: recall of MATCH events stays under 10 %
+    results = {t: [dict(b, tracking_id=f"{t}-{i}") for i, b in enumerate(boxes)]
+               for t, boxes in gt_submission().items()}
+    devkit_summary, devkit_details = oracle.evaluate(results)
+    summary, details = _fast(tables, results)
+    unreached = [c for c, md in details.items() if all(map(math.isnan, md["confidence"])) and md["fn"][0] > 0]
+    assert unreached      # some class with GT reaches no threshold: the devkit's "worst value" path
+    assert summary_differences(devkit_summary, summary) == []
+    assert details_differences(devkit_details, details) == []

@@ -11,7 +11,7 @@ import numpy as np
 from fusion_poly_ros.core.types import CLASSES
 
 from .data import Boxes, build_tracks, load_tables, prediction_boxes
-from .matching import gated_pairs, match_lanes
+from .matching import gated_pairs, match_lanes, predictions_per_lane
 from .metrics import lanes_of, metric_data, per_threshold, summarise, thresholds_per_class
 from .settings import config_dict
 from .submission import load_submission, validate_submission
@@ -45,9 +45,12 @@ def evaluate_arrays(tables, results: Mapping[str, list]) -> tuple[dict, dict]:
     obj_label = np.zeros(max(n_obj, 1), dtype=np.int64)
     obj_label[gt.track] = gt.label
     pairs = gated_pairs(gt, pred, len(CLASSES))
-    first = match_lanes(pairs, np.ones(len(pairs), dtype=np.int64), n_obj, n_hyp)
+    everyone = np.ones(len(pred), dtype=np.int64)
+    first = match_lanes(pairs, np.ones(len(pairs), dtype=np.int64), n_obj, n_hyp,
+                        predictions_per_lane(gt, pred, everyone, len(CLASSES)))
     thresholds = thresholds_per_class(first, gt, obj_label)
-    main = match_lanes(pairs, lanes_of(pairs.label, pairs.score, thresholds), n_obj, n_hyp)
+    main = match_lanes(pairs, lanes_of(pairs.label, pairs.score, thresholds), n_obj, n_hyp,
+                       predictions_per_lane(gt, pred, lanes_of(pred.label, pred.score, thresholds), len(CLASSES)))
     values = per_threshold(gt, pred, main, thresholds, obj_label, n_obj)
     details = metric_data(thresholds, values, gt)
     return summarise(details), {c: {k: np.asarray(v, dtype=np.float64).tolist() for k, v in md.items()}

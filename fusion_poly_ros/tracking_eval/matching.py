@@ -30,7 +30,12 @@ _UNGATED = 16.0                 # cost of a non-edge in the enumeration: more th
 
 @dataclass(frozen=True)
 class Pairs:
-    """Every gated (GT, prediction) pair of the same scene, frame and class, sorted by frame index."""
+    """Every gated (GT, prediction) pair of the same scene, frame and class, sorted by frame index.
+
+    The devkit's distances come from sklearn's expansion |a|^2 - 2 a.b + |b|^2 whose a.b is a BLAS product,
+    rounded differently for a matrix-matrix product (`dist`) and a matrix-vector one (`dist_gemv`: exactly one
+    GT box or one prediction in the frame). Near zero distance that rounding is the whole value.
+    """
 
     frame: np.ndarray
     obj: np.ndarray          # GT track id
@@ -39,6 +44,9 @@ class Pairs:
     gt_order: np.ndarray     # position of the GT box in its frame (earlier objects keep their match first)
     label: np.ndarray
     score: np.ndarray        # the prediction's (track-averaged) score
+    dist_gemv: np.ndarray = None
+    group: np.ndarray = None  # (scene, frame, class) group of the pair
+    n_gt: np.ndarray = None   # GT boxes in that group
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -71,21 +79,52 @@ def gated_pairs(gt: Boxes, pred: Boxes, n_labels: int) -> Pairs:
     gi = np.repeat(np.arange(len(gk)), per_gt)
     offset = np.arange(len(gi)) - np.repeat(np.cumsum(per_gt) - per_gt, per_gt)
     pj = p_sorted[lo[gi] + offset]
-    d = _sklearn_distance(gt.xy[gi], pred.xy[pj])
-    keep = d < DIST_TH_TP
-    gi, pj, d = gi[keep], pj[keep], d[keep]
-    order = np.argsort(gt.frame[gi], kind="stable")
-    gi, pj, d = gi[order], pj[order], d[order]
-    return Pairs(gt.frame[gi], gt.track[gi], pred.track[pj], d, gt.order[gi], gt.label[gi], pred.score[pj])
+    a, b = gt.xy[gi], pred.xy[pj]
+    d = _sklearn_distance(a, b, _fma(a[:, 1], b[:, 1], a[:, 0] * b[:, 0]))
+    d_gemv = _sklearn_distance(a, b, _fma(a[:, 0], b[:, 0], a[:, 1] * b[:, 1]))
+    keep = np.flatnonzero(np.minimum(d, d_gemv) < DIST_TH_TP)
+    keep = keep[np.argsort(gt.frame[gi[keep]], kind="stable")]
+    gi, pj = gi[keep], pj[keep]
+    group, n_gt = np.unique(gk, return_inverse=True, return_counts=True)[1:]
+    return Pairs(gt.frame[gi], gt.track[gi], pred.track[pj], d[keep], gt.order[gi], gt.label[gi], pred.score[pj],
+                 d_gemv[keep], group[gi], n_gt[group[gi]])
 
 
-def _sklearn_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """sqrt(max(|a|^2 - 2 a.b + |b|^2, 0)): the expansion sklearn uses, so gate decisions agree with it."""
-    dot = a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+def predictions_per_lane(gt: Boxes, pred: Boxes, pred_lanes: np.ndarray, n_labels: int) -> np.ndarray:
+    """[group, lane]: predictions of each GT (scene, frame, class) group that take part in each lane."""
+    n_frames = int(max(gt.frame.max(initial=0), pred.frame.max(initial=0))) + 1
+    groups = np.unique(_group_key(gt, n_frames, n_labels))
+    pk = _group_key(pred, n_frames, n_labels)
+    g = np.minimum(np.searchsorted(groups, pk), max(len(groups) - 1, 0))
+    inside = (g < len(groups)) & (groups[g] == pk) if len(groups) else np.zeros(len(pk), dtype=bool)
+    width = int(pred_lanes.max(initial=0)) + 1
+    counts = np.bincount(g[inside] * width + pred_lanes[inside], minlength=len(groups) * width)
+    at_least = np.cumsum(counts.reshape(len(groups), width)[:, ::-1], axis=1)[:, ::-1]
+    return np.ascontiguousarray(at_least[:, 1:]) if width > 1 else np.zeros((len(groups), 1), dtype=np.int64)
+
+
+def _sklearn_distance(a: np.ndarray, b: np.ndarray, dot: np.ndarray) -> np.ndarray:
+    """sqrt(max(-2 a.b + |a|^2 + |b|^2, 0)), summed in sklearn's order."""
     d2 = -2.0 * dot
     d2 += a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]
     d2 += b[:, 0] * b[:, 0] + b[:, 1] * b[:, 1]
     return np.sqrt(np.maximum(d2, 0.0))
+
+
+def _fma(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """a * b + c with a single rounding (as BLAS kernels compute it), by error-free transformations."""
+    split = 134217729.0 * a                       # Veltkamp split, 2^27 + 1
+    a_hi = split - (split - a)
+    a_lo = a - a_hi
+    split = 134217729.0 * b
+    b_hi = split - (split - b)
+    b_lo = b - b_hi
+    p = a * b
+    e = ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo      # a * b = p + e exactly
+    s = p + c
+    v = s - p
+    t = (p - (s - v)) + (c - v)                                           # p + c = s + t exactly
+    return s + (t + e)
 
 
 class _Scratch:
@@ -101,8 +140,11 @@ class _Scratch:
         self.flag[keys] = False
 
 
-def match_lanes(pairs: Pairs, lanes: np.ndarray, n_obj: int, n_hyp: int) -> Matches:
-    """Run the matching for every lane: pair p takes part in lanes 0 .. lanes[p] - 1 (its score passes them)."""
+def match_lanes(pairs: Pairs, lanes: np.ndarray, n_obj: int, n_hyp: int, n_pred: np.ndarray) -> Matches:
+    """Run the matching for every lane: pair p takes part in lanes 0 .. lanes[p] - 1 (its score passes them).
+
+    n_pred[group, lane]: predictions of the pair's group taking part in that lane (it picks the BLAS rounding).
+    """
     n_lanes = int(lanes.max(initial=0))
     state = np.full(max(n_lanes, 1) * n_obj, -1, dtype=np.int64)   # per (lane, object): last matched hypothesis
     obj_taken, hyp_taken = _Scratch(state.size), _Scratch(max(n_lanes, 1) * n_hyp)
@@ -114,12 +156,15 @@ def match_lanes(pairs: Pairs, lanes: np.ndarray, n_obj: int, n_hyp: int) -> Matc
         if len(p) == 0:
             continue
         lane = np.arange(len(p)) - np.repeat(np.cumsum(k) - k, k)
+        gemv = (pairs.n_gt[p] == 1) != (n_pred[pairs.group[p], lane] == 1)
+        dist = np.where(gemv, pairs.dist_gemv[p], pairs.dist[p])
+        gated = dist < DIST_TH_TP
+        p, lane, dist = p[gated], lane[gated], dist[gated]
         ko, kh = lane * n_obj + pairs.obj[p], lane * n_hyp + pairs.hyp[p]
-        picked, switch = _match_step(ko, kh, pairs.hyp[p], pairs.gt_order[p], pairs.dist[p], state,
-                                     obj_taken, hyp_taken)
+        picked, switch = _match_step(ko, kh, pairs.hyp[p], pairs.gt_order[p], dist, state, obj_taken, hyp_taken)
         state[ko[picked]] = pairs.hyp[p[picked]]
         rows = p[picked]
-        out.append((lane[picked], pairs.obj[rows], pairs.hyp[rows], pairs.frame[rows], pairs.dist[rows],
+        out.append((lane[picked], pairs.obj[rows], pairs.hyp[rows], pairs.frame[rows], dist[picked],
                     pairs.score[rows], switch))
     if not out:
         empty = np.zeros(0, dtype=np.int64)

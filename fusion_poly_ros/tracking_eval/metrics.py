@@ -130,7 +130,7 @@ def _object_stats(gt: Boxes, m: Matches, obj_label: np.ndarray, n_obj: int) -> d
     key = (lane_cls * n_obj + m.obj)[order]
     frame = m.frame[order]
     starts = np.r_[0, np.flatnonzero(np.diff(key)) + 1] if len(key) else np.zeros(0, dtype=np.int64)
-    ends = np.r_[starts[1:], len(key)] - 1
+    ends = np.r_[starts[1:], len(key)][:len(starts)] - 1
     obj = key[starts] % n_obj
     lane_of = key[starts] // n_obj
     step = np.diff(frame)

@@ -10,6 +10,8 @@ import math
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+import numpy as np
+
 from fusion_poly_ros.core.types import CLASSES
 from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes.formats import FormatError
@@ -42,8 +44,36 @@ def validate_submission(data: Any, path: str | Path, sample_tokens: Iterable[str
     results = data["results"]
     if sample_tokens is not None:
         _check_coverage(results, set(sample_tokens), path)
-    for token, boxes in results.items():
+    if _looks_valid(results):
+        return
+    for token, boxes in results.items():        # find and name the first problem
         _check_sample(token, boxes, path)
+
+
+def _looks_valid(results: Mapping) -> bool:
+    """Whole-submission checks on arrays (fast); False means: look box by box for the problem."""
+    if not all(isinstance(b, list) and len(b) <= MAX_BOXES_PER_SAMPLE for b in results.values()):
+        return False
+    flat = [box for boxes in results.values() for box in boxes]
+    if not all(type(b) is dict for b in flat):
+        return False
+    try:
+        for name, n, nan_ok in _VECTORS:
+            values = np.array([b[name] for b in flat])
+            if len(flat) and (values.dtype.kind not in "fi" or values.shape != (len(flat), n)):
+                return False
+            if not np.all(np.isfinite(values) | (nan_ok & np.isnan(values))):
+                return False
+        scores = [b["tracking_score"] for b in flat]
+        ids = [[b["tracking_id"] for b in boxes] for boxes in results.values()]
+        names = {b["tracking_name"] for b in flat}
+    except (KeyError, TypeError, ValueError):
+        return False
+    if not (names <= _CLASSES and all(type(s) in (int, float) and math.isfinite(s) for s in scores)):
+        return False
+    if not all(type(t) is str for row in ids for t in row) or any(len(set(row)) != len(row) for row in ids):
+        return False
+    return all(type(b["num_pts"]) is int for b in flat if "num_pts" in b)
 
 
 def _check_coverage(results: Mapping, expected: set[str], path) -> None:

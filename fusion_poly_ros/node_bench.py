@@ -48,7 +48,8 @@ from msg_adapters import topics as node_topics
 
 from fusion_poly_ros.bags.convert import world_to_ego
 from fusion_poly_ros.bench_scenes import IMAGE_SIZE, SCENARIOS, Scene
-from fusion_poly_ros.node import PARAMETERS, load_tracker_config
+from fusion_poly_ros.node_settings import PARAMETERS
+from fusion_poly_ros.pipeline import load_tracker_config
 from fusion_poly_ros.sync import LIDAR, TimestampBuffer
 from fusion_poly_ros.tools.common import ros_session
 

@@ -57,10 +57,7 @@ def collector(ctx: Context):
 
 
 def replay_settings(node: FusionPolyNode) -> ReplaySettings:
-    s = node.settings
-    return ReplaySettings(buffer={"sync_tolerance": s.sync_tolerance, "async_window": s.async_window,
-                                  "max_latency": s.max_latency, "reset_jump": s.reset_jump},
-                          max_pose_extrapolation=s.pose_max_extrapolation, keep_ticks=True)
+    return ReplaySettings(pipeline=node.settings.pipeline(), keep_ticks=True)
 
 
 def spin_until(executor, done, timeout: float) -> None:

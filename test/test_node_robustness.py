@@ -164,7 +164,7 @@ def _run_phases(rig: Rig) -> None:
     rig.send(("lidar", good3d(13.0, "base_link")))
     # a repeated stamp, a stamp older than the last tick
     rig.send(("lidar", good3d(13.0)), ("lidar", good3d(12.9)))
-    assert rig.node.events["sync_ticks"] == 1
+    assert rig.node.pipeline.events["sync_ticks"] == 1
     # a jump back in time (a looped bag) resets the tracker; the node still tracks
     rig.send(("lidar", good3d(5.0)))
     rig.spin_until(lambda: len(rig.tracks) == 2 and len(rig.markers) == 2)
@@ -242,10 +242,10 @@ def test_fuzzed_tables_never_escape_the_counters(lone_node, cloud, camera):
     node = lone_node
     topic = "/CAM_FRONT/detections" if camera else "/lidar/detections"
     key = "camera.CAM_FRONT.decode_error" if camera else "lidar.decode_error"
-    before_errors, before = node.drops[key], dict(node.buffer.stats)
+    before_errors, before = node.pipeline.drops[key], dict(node.pipeline.buffer.stats)
     _callback(node, topic)(cloud)
-    after = node.buffer.stats
-    handled = (node.drops[key] - before_errors) + sum(after[k] - before[k] for k in
+    after = node.pipeline.buffer.stats
+    handled = (node.pipeline.drops[key] - before_errors) + sum(after[k] - before[k] for k in
                                                      ("accepted", "duplicate", "late", "bad_stamp"))
     assert handled == 1
-    assert not any(k.startswith("internal_error") or k == "tracker_error" for k in node.drops)
+    assert not any(k.startswith("internal_error") or k == "tracker_error" for k in node.pipeline.drops)

@@ -16,7 +16,8 @@ import yaml
 rclpy = pytest.importorskip("rclpy")
 
 
-from fusion_poly_ros.node import PARAMETERS, FusionPolyNode, SettingsError, settings_from_values  # noqa: E402
+from fusion_poly_ros.node import FusionPolyNode  # noqa: E402
+from fusion_poly_ros.node_settings import PARAMETERS, SettingsError, settings_from_values  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 NODE_YAML = REPO / "config" / "node.yaml"
@@ -57,7 +58,7 @@ def test_params_file_overrides_reach_the_settings(context, tmp_path):
         expected = np.eye(4)
         expected[:3, 3] = [1.0, 2.0, 3.0]
         np.testing.assert_allclose(s.extrinsics["CAM_FRONT"], expected)        # quaternion normalised
-        assert node.registry.get("CAM_FRONT") is None                           # intrinsics still missing
+        assert node.pipeline.registry.get("CAM_FRONT") is None                  # intrinsics still missing
         subscribed = {s.topic_name for s in node.subscriptions}
         assert "/CAM_FRONT/extrinsics" not in subscribed and "/CAM_BACK/extrinsics" in subscribed
         assert {"/det2d/CAM_FRONT", "/det2d/CAM_BACK", "/lidar/detections", "/ego/odometry"} <= subscribed

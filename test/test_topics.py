@@ -28,5 +28,5 @@ def test_a_bag_with_other_topic_names_is_counted_not_silently_empty(tmp_path):
     write_rosbag2(tmp_path / "old", specs, msgs)
     result = replay_bag(tmp_path / "old", default_config())
     n_lidar = sum(m.topic == layout.LIDAR_TOPIC for m in messages())
-    assert n_lidar > 0 and result.counts["unknown_topic[/detections_3d]"] == n_lidar
+    assert n_lidar > 0 and result.counts["unknown_topic./detections_3d"] == n_lidar
     assert result.counts["sync_ticks"] == 0

@@ -142,6 +142,7 @@ cat > "$TOOLS/time_core.py" <<'EOF'
 import json, sys, time
 from threadpoolctl import threadpool_limits
 import fusion_poly_ros.bags.replay as replay
+import fusion_poly_ros.pipeline as pipeline
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 
 
@@ -159,8 +160,8 @@ class Recorder(FusionPolyTracker):
 
 
 def main(bags: list, out: str, repeat: int) -> int:
-    config = replay.tracker_config(None)
-    replay.FusionPolyTracker = Recorder
+    config = pipeline.load_tracker_config(None)
+    pipeline.FusionPolyTracker = Recorder
     per_bag = []
     for bag in bags:
         Recorder.events = []

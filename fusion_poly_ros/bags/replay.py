@@ -1,6 +1,6 @@
-"""Bag replay: messages in log order -> the node's timestamp buffer and tick builder -> the core -> results.
+"""Bag replay: messages in log order, decoded into the node's Pipeline (fusion_poly_ros.pipeline) -> results.
 
-One bag is one scene: the tracker, buffer, pose buffer and camera registry are fresh per bag. Keyframe
+Bag log time is the pipeline's clock. One bag is one scene: each bag gets a fresh Pipeline. Keyframe
 results are the tracks reported at sync ticks whose LiDAR message shares its log time with a
 /nuscenes/sample_token message; every sample token in a bag gets an entry, empty if no tick reported it.
 """
@@ -8,31 +8,35 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 from msg_adapters import (DecodeError, MarkerPublisherState, decode_camera_info, decode_detections2d,
                           decode_detections3d, decode_extrinsics, decode_odometry, encode_tracks)
 
-from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config
-from fusion_poly_ros.core.tracker import FusionPolyTracker
+from fusion_poly_ros.core.config import ConfigError, TrackerConfig
 from fusion_poly_ros.core.types import CAMERAS, Tracks
 from fusion_poly_ros.errors import UserError
-from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder
+from fusion_poly_ros.node_diagnostics import flatten_counts
 from fusion_poly_ros.nuscenes.formats import tracking_records, write_submission
-from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer
+from fusion_poly_ros.pipeline import (Pipeline, PipelineSettings, TrackedTick, decode_error_key,
+                                      load_tracker_config)
 
 from . import layout
 from .bagio import BagMessage, ReadMessage, find_bags, read_messages, rosbags_types, write_mcap
 
+DECODERS: dict[str, Callable[[Any], Any]] = {
+    "lidar": decode_detections3d, "detections_2d": decode_detections2d, "odometry": decode_odometry,
+    "camera_info": decode_camera_info, "extrinsics": decode_extrinsics}
+
 
 @dataclass(frozen=True)
 class ReplaySettings:
-    """Timestamp-buffer and pose settings (the node's defaults) and whether to keep every tick's tracks."""
+    """Pipeline settings (the node's defaults; cameras and frames come from the bag) and whether to keep every
+    tick's tracks."""
 
-    buffer: Mapping[str, float] = field(default_factory=dict)   # TimestampBuffer keyword arguments
-    max_pose_extrapolation: float = 0.1
+    pipeline: PipelineSettings = PipelineSettings()
     keep_ticks: bool = False
 
 
@@ -71,16 +75,16 @@ class ReplayResult:
         return dict(sorted(total.items()))
 
 
-def tracker_config(path: str | Path | None) -> TrackerConfig:
-    """The tracker config at `path` (default: config/nuscenes.yaml); config problems become UserErrors."""
+def tracker_config(name: str | Path | None) -> TrackerConfig:
+    """pipeline.load_tracker_config(name), its problems as UserErrors (for the CLI)."""
     try:
-        return default_config() if path is None else load_config(path)
-    except (ConfigError, FileNotFoundError) as exc:
+        return load_tracker_config(name)
+    except ConfigError as exc:
         raise UserError(str(exc)) from exc
 
 
 class _Topics:
-    """Topic name -> role in a converted bag."""
+    """Topic name -> (input kind, camera) in a converted bag."""
 
     def __init__(self, cameras: Iterable[str]) -> None:
         self.role: dict[str, tuple[str, str]] = {
@@ -93,115 +97,67 @@ class _Topics:
 
 
 class _BagReplay:
-    """State of one bag's replay: buffer, poses, cameras, tracker and collected output."""
+    """One bag's replay: bag messages decoded into the shared Pipeline, its ticks collected."""
 
     def __init__(self, bag: str, cameras: Sequence[str], config: TrackerConfig, settings: ReplaySettings) -> None:
-        self.bag, self.settings = bag, settings
-        kwargs = {"use_async": bool(config.switches["use_async"]), **settings.buffer}
-        self.buffer = TimestampBuffer(cameras, **kwargs)
-        self.poses = PoseBuffer(max_extrapolation=settings.max_pose_extrapolation)
-        self.registry = CameraRegistry()
-        self.builder = TickBuilder(self.poses, self.registry, layout.WORLD_FRAME, layout.EGO_FRAME)
-        self.tracker = FusionPolyTracker(config)
+        self.bag, self.keep_ticks = bag, settings.keep_ticks
+        self.pipeline = Pipeline(config, replace(settings.pipeline, cameras=tuple(cameras),
+                                                 world_frame=layout.WORLD_FRAME, ego_frame=layout.EGO_FRAME))
         self.counts: Counter = Counter()
         self.token_at: dict[int, str] = {}          # log time (ns) -> sample token
-        self.lidar_log: dict[float, int] = {}       # LiDAR header stamp -> log time (ns)
         self.tokens: list[str] = []
         self.keyframes: dict[str, Tracks] = {}
         self.ticks: list[tuple[float, bool, Tracks]] = []
         self.track_ids: set[tuple[int, int]] = set()     # (tracker life, track id)
-        self.tracker_stats: Counter = Counter()     # of earlier tracker lives (a looped bag resets it)
-        self.tracker_timings: Counter = Counter()
 
-    def feed(self, m: ReadMessage, role: str, camera: str) -> None:
-        try:
-            self._dispatch(m, role, camera)
-        except DecodeError:
-            self.counts[f"decode_error[{m.topic}]"] += 1
-            self.counts["decode_errors"] += 1
-            return
-        for raw in self.buffer.poll(m.log_time * 1e-9):
-            self._tick(raw)
-
-    def finish(self) -> None:
-        for raw in self.buffer.flush():
-            self._tick(raw)
-
-    def _dispatch(self, m: ReadMessage, role: str, camera: str) -> None:
+    def feed(self, m: ReadMessage, kind: str, camera: str) -> None:
+        """Decode one bag message into the pipeline (a sample token only marks its LiDAR message)."""
         now = m.log_time * 1e-9
-        if role == "token":
+        if kind == "token":
             self.token_at[m.log_time] = str(m.msg.data)
             self.tokens.append(str(m.msg.data))
-        elif role == "odometry":
-            pose = decode_odometry(m.msg)
-            self.poses.add(pose.stamp, pose.matrix)
-        elif role == "extrinsics":
-            self.registry.set_extrinsics(camera, decode_extrinsics(m.msg).matrix)
-        elif role == "camera_info":
-            info = decode_camera_info(m.msg)
-            self.registry.set_intrinsics(camera, info.K, info.width, info.height, info.frame_id)
-        elif role == "lidar":
-            dets = decode_detections3d(m.msg)
-            self._count_dropped(dets.dropped)
-            self.lidar_log[dets.stamp] = m.log_time
-            self.buffer.push(LIDAR, dets.stamp, dets, arrival=now)
-        elif role == "detections_2d":
-            dets = decode_detections2d(m.msg)
-            self._count_dropped(dets.dropped)
-            self.buffer.push(camera, dets.stamp, dets, arrival=now)
+        else:
+            try:
+                decoded = DECODERS[kind](m.msg)
+            except DecodeError as exc:
+                self.pipeline.drop(decode_error_key(kind, camera), str(exc))
+            else:
+                self._collect(self._deliver(kind, camera, decoded, now, m.log_time))
+        self._collect(self.pipeline.poll(now))
 
-    def _count_dropped(self, dropped: Mapping[str, int]) -> None:
-        for reason, n in dropped.items():
-            self.counts[f"rows_dropped[{reason}]"] += n
+    def _deliver(self, kind: str, camera: str, decoded: Any, now: float, log_time: int) -> list[TrackedTick]:
+        p = self.pipeline
+        if kind == "lidar":
+            return p.lidar(decoded, now, token=self.token_at.get(log_time, ""))
+        if kind == "detections_2d":
+            return p.camera(camera, decoded, now)
+        if kind == "odometry":
+            return p.odometry(decoded, now)
+        if kind == "camera_info":
+            p.camera_info(camera, decoded)
+        else:
+            p.extrinsics(camera, decoded)
+        return []
 
-    def _tick(self, raw: RawTick) -> None:
-        if raw.reset_before:
-            self._keep_tracker_stats()
-            self.tracker.reset()
-            self.counts["tracker_resets"] += 1
-        token = self.token_at.get(self.lidar_log.get(raw.stamp, -1), "") if raw.sync else ""
-        tick = self.builder.build(raw, token)
-        if tick is None:
-            self.counts["ticks_not_built"] += 1
-            return
-        tracks = self.tracker.step(tick)
-        life = self.counts["tracker_resets"]
-        self.track_ids.update((life, i) for i in tracks.id.tolist())
-        if token:
-            self.keyframes[token] = tracks
-        if self.settings.keep_ticks:
-            self.ticks.append((tick.stamp, tick.sync, tracks))
+    def finish(self) -> None:
+        self._collect(self.pipeline.flush())
 
-    def _keep_tracker_stats(self) -> None:
-        self.tracker_stats.update(self.tracker.stats)
-        self.tracker_timings.update(self.tracker.timings)
+    def _collect(self, done: list[TrackedTick]) -> None:
+        for t in done:
+            self.track_ids.update((t.life, i) for i in t.tracks.id.tolist())
+            if t.tick.token:
+                self.keyframes[t.tick.token] = t.tracks
+            if self.keep_ticks:
+                self.ticks.append((t.tick.stamp, t.tick.sync, t.tracks))
 
     def result(self, seconds: float) -> BagResult:
-        self._keep_tracker_stats()
-        counts, stats = self.counts, self.tracker_stats
-        counts["sync_ticks"] = stats.get("sync_ticks", 0)
-        counts["async_ticks"] = stats.get("async_ticks", 0)
+        p, counts = self.pipeline, self.counts
+        counts.update(p.events)
         counts["tracks"] = len(self.track_ids)
-        for key, value in stats.items():
-            if key not in ("sync_ticks", "async_ticks"):
-                counts[f"tracker[{key}]"] += value
-        _flatten(counts, "buffer", self.buffer.stats, skip=("accepted", "sync_ticks", "async_ticks"))
-        _flatten(counts, "builder", self.builder.stats, skip=("sync_built", "async_built"))
-        _flatten(counts, "poses", self.poses.stats, skip=("added", "interpolated"))
-        return BagResult(self.bag, self.tokens, self.keyframes, self.ticks, +counts, dict(self.tracker_timings),
-                         seconds)
-
-
-def _flatten(counts: Counter, prefix: str, stats: Mapping[str, Any], skip: Sequence[str] = ()) -> None:
-    for key, value in stats.items():
-        if key in skip:
-            continue
-        if isinstance(value, Mapping):
-            for sub, n in value.items():
-                if n:
-                    counts[f"{prefix}[{key}][{sub}]"] += n
-        elif value:
-            counts[f"{prefix}[{key}]"] += value
+        counts.update(p.drop_counts())
+        counts.update(flatten_counts("tracker", {k: v for k, v in p.tracker_stats().items()
+                                                 if k not in ("sync_ticks", "async_ticks")}))
+        return BagResult(self.bag, self.tokens, self.keyframes, self.ticks, +counts, p.tracker_timings(), seconds)
 
 
 def replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings = ReplaySettings()) -> BagResult:
@@ -227,7 +183,7 @@ def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings
         if role:
             state.feed(m, role, camera)
         elif m.topic != layout.GT_TOPIC:
-            state.counts[f"unknown_topic[{m.topic}]"] += 1
+            state.counts[f"unknown_topic.{m.topic}"] += 1
     state.finish()
     return state.result(time.perf_counter() - t0)
 
@@ -248,7 +204,7 @@ def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | P
     bags = find_bags(paths)
     settings = settings or ReplaySettings()
     if out_bag is not None and not settings.keep_ticks:
-        settings = ReplaySettings(settings.buffer, settings.max_pose_extrapolation, keep_ticks=True)
+        settings = replace(settings, keep_ticks=True)
     results = run_jobs(replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
     replay = ReplayResult(results, submission_results(results))
     if out is not None:

@@ -9,7 +9,8 @@ received - exactly what replay's end-of-bag flush() does. (With --clock and use_
 depend on when /clock messages arrive relative to the data, and the tail would never expire because the clock
 stops with the bag.) The comparison needs every message delivered, so the node subscribes with
 qos.input_reliability=reliable (the default best-effort sensor-data QoS may drop samples on a machine starved
-of CPU), and play waits until every topic has its subscriber, plus one second for discovery to settle on both
+of CPU) and history depths of 1000 (a reliable KEEP_LAST reader still overwrites samples its executor has not
+taken yet), and play waits until every topic has its subscriber, plus one second for discovery to settle on both
 sides, before it publishes.
 """
 from __future__ import annotations
@@ -86,7 +87,8 @@ def test_play_into_node_matches_replay_without_ghost_markers(tmp_path, context):
     n_messages = len(node_bag.messages())
     node = FusionPolyNode(context=context, parameter_overrides=[
         Parameter("cameras", value=list(node_bag.CAMERAS)), Parameter("buffer.max_latency", value=MAX_LATENCY),
-        Parameter("qos.input_reliability", value="reliable")])
+        Parameter("qos.input_reliability", value="reliable"), Parameter("qos.input_depth", value=1000),
+        Parameter("qos.pose_depth", value=1000)])
     sink = collector(context)
     executor = SingleThreadedExecutor(context=context)
     for n in (node, sink):

@@ -113,7 +113,7 @@ class Pipeline:
         s = self.settings = settings
         self.tracker = FusionPolyTracker(config)
         self.buffer = TimestampBuffer(s.cameras, s.sync_tolerance, s.async_window, s.max_latency,
-                                      use_async=bool(config.switches["use_async"]), reset_jump=s.reset_jump)
+                                      use_async=config.switches.use_async, reset_jump=s.reset_jump)
         self.poses = PoseBuffer(max_extrapolation=s.pose_max_extrapolation)
         self.registry = CameraRegistry()
         for cam, matrix in s.extrinsics.items():

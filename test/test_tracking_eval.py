@@ -30,12 +30,12 @@ from fusion_poly_ros.tracking_eval.metrics import recall_thresholds
 from fusion_poly_ros.tracking_eval.submission import validate_submission
 
 N_PERTURBED = 30
-TINY_SCENES, TINY_KEYFRAMES = 2, 12       # short scenes keep the devkit (the oracle) at seconds per submission
+TINY_SCENES, TINY_KEYFRAMES = 1, 10       # a short scene keeps the devkit (the oracle) at seconds per submission
 
 
 @functools.lru_cache(maxsize=None)
 def tiny_root() -> Path:
-    """A synthetic dataroot of two 12-keyframe scenes (removed at exit)."""
+    """A synthetic dataroot of one 10-keyframe scene (removed at exit)."""
     tmp = Path(tempfile.mkdtemp(prefix="fusion_poly_eval_"))
     atexit.register(shutil.rmtree, tmp, ignore_errors=True)
     with pytest.MonkeyPatch.context() as mp:
@@ -258,12 +258,15 @@ def test_eval_cli_writes_the_devkit_schema_with_either_engine(tmp_path):
 
 
 def test_a_new_id_in_every_frame_reaches_no_recall_threshold(oracle, tables):
-    # every association after the first frame is a switch: recall of MATCH events stays under 10 %
-    results = {t: [dict(b, tracking_id=f"{t}-{i}") for i, b in enumerate(boxes)]
+    # every association after an object's first is a switch; cars 5 m off are never matched at all
+    def moved(b):
+        x, y, z = b["translation"]
+        return [x + 5.0, y, z] if b["tracking_name"] == "car" else b["translation"]
+    results = {t: [dict(b, tracking_id=f"{t}-{i}", translation=moved(b)) for i, b in enumerate(boxes)]
                for t, boxes in gt_submission().items()}
     devkit_summary, devkit_details = oracle.evaluate(results)
     summary, details = _fast(tables, results)
     unreached = [c for c, md in details.items() if all(map(math.isnan, md["confidence"])) and md["fn"][0] > 0]
-    assert unreached      # some class with GT reaches no threshold: the devkit's "worst value" path
+    assert "car" in unreached      # a class with GT reaches no threshold: the devkit's "worst value" path
     assert summary_differences(devkit_summary, summary) == []
     assert details_differences(devkit_details, details) == []

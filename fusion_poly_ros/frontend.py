@@ -23,6 +23,11 @@ from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, T
 from fusion_poly_ros.sync import RawTick
 from msg_adapters.transforms import invert, wrap_angle
 
+# per-message row caps (bounded work per tick): 2x the nuScenes detection challenge's 500 boxes per sample,
+# and 7x the ~40 boxes of a nuScenes-density camera image
+MAX_ROWS_3D = 1000
+MAX_ROWS_2D = 300
+
 
 class PoseBuffer:
     """Ego poses T_world<-ego by stamp; linear translation + slerp rotation between samples.
@@ -170,22 +175,27 @@ class TickBuilder:
 
     Returns None (counted) when a sync tick's detections are in an unknown frame or need a missing pose, and for
     async ticks without any usable camera. Cameras without calibration or pose are skipped (counted per camera).
+    Bounded work: a 3D table keeps its `max_rows_3d` best-scored rows, a camera message its `max_rows_2d`; the
+    rows cut are counted (rows_over_cap_3d, rows_over_cap_2d[cam]).
     """
 
     def __init__(self, poses: PoseBuffer, cameras: CameraRegistry, world_frame: str = "map",
-                 ego_frame: str = "base_link") -> None:
+                 ego_frame: str = "base_link", max_rows_3d: int = MAX_ROWS_3D, max_rows_2d: int = MAX_ROWS_2D) -> None:
+        if min(max_rows_3d, max_rows_2d) < 1:
+            raise ValueError(f"max_rows_3d and max_rows_2d must be >= 1, got {max_rows_3d}, {max_rows_2d}")
         self.poses, self.cameras = poses, cameras
         self.world_frame, self.ego_frame = _norm(world_frame), _norm(ego_frame)
+        self.max_rows_3d, self.max_rows_2d = int(max_rows_3d), int(max_rows_2d)
         self._counts: dict[str, int] = {}
         self._per_camera: dict[str, dict[str, int]] = {
-            "no_camera_info": {}, "camera_no_pose": {}, "camera_frame_mismatch": {}}
+            "no_camera_info": {}, "camera_no_pose": {}, "camera_frame_mismatch": {}, "rows_over_cap_2d": {}}
 
     @property
     def stats(self) -> dict[str, Any]:
-        """Counters: sync_built, async_built, no_pose, unknown_frame, empty_async and per-camera dicts
-        no_camera_info, camera_no_pose, camera_frame_mismatch."""
-        out: dict[str, Any] = {k: self._counts.get(k, 0)
-                               for k in ("sync_built", "async_built", "no_pose", "unknown_frame", "empty_async")}
+        """Counters: sync_built, async_built, no_pose, unknown_frame, empty_async, rows_over_cap_3d and
+        per-camera dicts no_camera_info, camera_no_pose, camera_frame_mismatch, rows_over_cap_2d."""
+        out: dict[str, Any] = {k: self._counts.get(k, 0) for k in (
+            "sync_built", "async_built", "no_pose", "unknown_frame", "empty_async", "rows_over_cap_3d")}
         out.update({k: dict(v) for k, v in self._per_camera.items()})
         return out
 
@@ -211,15 +221,15 @@ class TickBuilder:
 
     def _world_detections(self, payload: Any, pose: np.ndarray | None, pose_ok: bool) -> Detections3D | None:
         frame = _norm(payload.frame_id)
-        if frame == self.world_frame:
-            return payload.dets
-        if frame != self.ego_frame:
+        if frame not in (self.world_frame, self.ego_frame):
             self._count("unknown_frame")
             return None
-        if not pose_ok:
+        if frame == self.ego_frame and not pose_ok:
             self._count("no_pose")
             return None
-        return transform_detections(payload.dets, pose)
+        dets, cut = top_k(payload.dets, self.max_rows_3d)
+        self._count("rows_over_cap_3d", cut)
+        return dets if frame == self.world_frame else transform_detections(dets, pose)
 
     def _view(self, name: str, stamp: float, payload: Any, pose: np.ndarray, pose_ok: bool) -> CameraView | None:
         model = self.cameras.get(name)
@@ -230,17 +240,29 @@ class TickBuilder:
             return self._skip("camera_frame_mismatch", name)
         if not pose_ok:
             return self._skip("camera_no_pose", name)
-        dets: Detections2D = payload.dets
+        dets, cut = top_k(payload.dets, self.max_rows_2d)
+        if cut:
+            self._skip("rows_over_cap_2d", name, cut)
         return CameraView(name=name, stamp=stamp, K=model.K, world_to_cam=model.ego_to_cam @ invert(pose),
                           width=model.width, height=model.height, dets=dets)
 
-    def _skip(self, reason: str, name: str) -> None:
+    def _skip(self, reason: str, name: str, n: int = 1) -> None:
         counts = self._per_camera[reason]
-        counts[name] = counts.get(name, 0) + 1
+        counts[name] = counts.get(name, 0) + n
         return None
 
-    def _count(self, key: str) -> None:
-        self._counts[key] = self._counts.get(key, 0) + 1
+    def _count(self, key: str, n: int = 1) -> None:
+        if n:
+            self._counts[key] = self._counts.get(key, 0) + n
+
+
+def top_k(dets: Detections3D | Detections2D, k: int) -> tuple[Detections3D | Detections2D, int]:
+    """The `k` best-scored rows of `dets` in their original order (ties: the earlier row), and how many were cut."""
+    n = len(dets)
+    if n <= k:
+        return dets, 0
+    keep = np.sort(np.argsort(-dets.score, kind="stable")[:k])
+    return dets.subset(keep), n - k
 
 
 def _norm(frame_id: str) -> str:

@@ -64,7 +64,8 @@ NODE_NAME = "fusion_poly"
 CAMERA_PLACEHOLDER = "{camera}"
 RELIABILITIES = ("best_effort", "reliable")
 DURABILITIES = ("volatile", "transient_local")
-BUFFER_DROPS = ("late", "duplicate", "superseded", "unknown_source", "bad_stamp", "async_disabled", "forced")
+BUFFER_DROPS = ("late", "duplicate", "superseded", "unknown_source", "bad_stamp", "implausible_stamp", "async_disabled",
+                "forced")
 
 # name, default, description (every parameter is read-only: restart the node to change one)
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (

@@ -20,11 +20,14 @@ Emission (`poll(now)`), always of the earliest pending tick first:
   (node clock, or bag log time); if omitted the stamp is used. Cameras left out of a sync tick are counted in
   missing_camera[cam].
 
-Drops (all counted in `stats`): unknown source, non-finite stamp, exact duplicate (same source and stamp),
-late (a LiDAR stamp <= the last finalised tick, a camera stamp <= the last finalised async tick or <= a
-finalised sync stamp + tolerance). A LiDAR stamp more than `reset_jump` behind the latest LiDAR stamp seen
-(a looped bag) first emits everything pending (forced), then clears the buffer; the next emitted tick has
-`reset_before=True`. Camera messages of the new timeline that arrive before that LiDAR message are dropped
+Drops (all counted in `stats`): unknown source, non-finite stamp, implausible stamp (<= 0, more than
+`reset_jump` before the first accepted stamp of the timeline, or more than `max_forward_jump` after the newest
+one), exact duplicate (same source and stamp), late (a LiDAR stamp <= the last finalised tick, a camera stamp
+<= the last finalised async tick or <= a finalised sync stamp + tolerance). A LiDAR stamp more than
+`reset_jump` behind the latest LiDAR stamp seen but not before the timeline's first stamp (a looped bag) first
+emits everything pending (forced), then clears the buffer; the next emitted tick has `reset_before=True`.
+`timeline_confirm` consecutive implausible LiDAR stamps that follow each other (increasing, gaps <= reset_jump)
+start a new timeline the same way (an earlier or much later bag); lone stray stamps never reset. Camera messages of the new timeline that arrive before that LiDAR message are dropped
 (counted as late or duplicate). Stamps are strictly increasing between resets. Same pushes and polls -> same
 ticks.
 """
@@ -84,17 +87,22 @@ class TimestampBuffer:
 
     def __init__(self, cameras: Sequence[str], sync_tolerance: float = 0.05, async_window: float = 0.06,
                  max_latency: float = 0.3, use_async: bool = True, reset_jump: float = 1.0,
-                 duplicate_memory: int = 512) -> None:
+                 duplicate_memory: int = 512, max_forward_jump: float = 10.0, timeline_confirm: int = 3) -> None:
         cameras = tuple(cameras)
         if len(set(cameras)) != len(cameras) or LIDAR in cameras:
             raise ValueError(f"camera names must be unique and not {LIDAR!r}: {list(cameras)}")
-        if min(sync_tolerance, async_window, max_latency, reset_jump) < 0:
-            raise ValueError("sync_tolerance, async_window, max_latency and reset_jump must be >= 0")
+        if min(sync_tolerance, async_window, max_latency, reset_jump, max_forward_jump) < 0 or timeline_confirm < 1:
+            raise ValueError("sync_tolerance, async_window, max_latency, reset_jump and max_forward_jump must be "
+                             ">= 0, timeline_confirm >= 1")
         self.cameras = cameras
         self.sync_tolerance, self.async_window = float(sync_tolerance), float(async_window)
         self.max_latency, self.use_async, self.reset_jump = float(max_latency), bool(use_async), float(reset_jump)
         self._order = {LIDAR: 0, **{c: i for i, c in enumerate(cameras)}}
         self._memory = duplicate_memory
+        self.max_forward_jump, self.timeline_confirm = float(max_forward_jump), int(timeline_confirm)
+        self._first: float | None = None          # first accepted stamp of the timeline
+        self._newest = -math.inf                  # newest accepted stamp of any source
+        self._candidates: list[float] = []        # consecutive implausible LiDAR stamps (a new timeline?)
         self._counts: dict[str, int] = {}
         self._missing = {c: 0 for c in cameras}
         self._late = {s: 0 for s in self._order}
@@ -110,8 +118,11 @@ class TimestampBuffer:
         stamp = float(stamp)
         if not math.isfinite(stamp):
             return self._drop("bad_stamp")
+        if not self._plausible(source, stamp):
+            return self._drop("implausible_stamp")
         if source == LIDAR and stamp < self._watermark[LIDAR] - self.reset_jump:
             self._reset()
+            self._newest = stamp
         if stamp in self._seen[source][1]:
             return self._drop("duplicate")
         if stamp <= (self._lidar_closed if source == LIDAR else self._camera_closed):
@@ -122,6 +133,9 @@ class TimestampBuffer:
         queue = self._lidar if source == LIDAR else self._pending[source]
         bisect.insort(queue, msg, key=_Msg.key)
         self._watermark[source] = max(self._watermark[source], stamp)
+        self._newest = max(self._newest, stamp)
+        if self._first is None:
+            self._first = stamp
         self._count("accepted")
         return True
 
@@ -142,15 +156,36 @@ class TimestampBuffer:
     @property
     def stats(self) -> dict[str, Any]:
         """Counters: sync_ticks, async_ticks, async_disabled, forced, late (+ late_by_source), duplicate,
-        missing_camera[cam], superseded, resets, unknown_source, bad_stamp, accepted."""
+        missing_camera[cam], superseded, resets, unknown_source, bad_stamp, implausible_stamp, accepted."""
         keys = ("accepted", "sync_ticks", "async_ticks", "async_disabled", "forced", "late", "duplicate",
-                "superseded", "resets", "unknown_source", "bad_stamp")
+                "superseded", "resets", "unknown_source", "bad_stamp", "implausible_stamp")
         out: dict[str, Any] = {k: self._counts.get(k, 0) for k in keys}
         out["late_by_source"] = dict(self._late)
         out["missing_camera"] = dict(self._missing)
         return out
 
     # --------------------------------------------------------------- internals
+    def _plausible(self, source: str, stamp: float) -> bool:
+        """Stamp inside the timeline; LiDAR stamps outside it may confirm a new timeline (then it resets)."""
+        if stamp <= 0:
+            return False
+        if self._first is None or self._first - self.reset_jump <= stamp <= self._newest + self.max_forward_jump:
+            if source == LIDAR:
+                self._candidates.clear()
+            return True
+        if source != LIDAR:
+            return False
+        last = self._candidates[-1] if self._candidates else None
+        if last is not None and not last < stamp <= last + self.reset_jump:
+            self._candidates.clear()
+        self._candidates.append(stamp)
+        if len(self._candidates) < self.timeline_confirm:
+            return False
+        self._reset()
+        self._first, self._newest = self._candidates[0], stamp
+        self._candidates.clear()
+        return True
+
     def _clear(self) -> None:
         self._lidar: list[_Msg] = []
         self._pending: dict[str, list[_Msg]] = {c: [] for c in self.cameras}

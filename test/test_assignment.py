@@ -2,6 +2,9 @@
 import numpy as np
 import pytest
 
+from collections import Counter
+
+from fusion_poly_ros.core import assignment
 from fusion_poly_ros.core.assignment import assign, gated_cost
 
 
@@ -72,6 +75,43 @@ def test_assign_equals_brute_force_with_scalar_limit(seed):
     rows, cols = assign(cost, L)
     limit = np.full(cost.shape, L)
     assert _check_matching(rows, cols, cost, limit) == pytest.approx(_best_weight(cost, limit), abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_sparse_solver_equals_brute_force(seed, monkeypatch):
+    monkeypatch.setattr(assignment, "DENSE_MAX", 0)              # every problem on the sparse graph
+    rng = np.random.default_rng(2000 + seed)
+    r, m = rng.integers(1, 6), rng.integers(1, 6)
+    class_limit = np.array([0.5, 1.1, 1.8])
+    row_cls, col_cls = rng.integers(0, 3, r), rng.integers(0, 3, m)
+    cost = rng.uniform(0.0, 2.0, (r, m))
+    cost[rng.random((r, m)) < 0.25] = np.inf
+    cost[row_cls[:, None] != col_cls[None, :]] = np.inf
+    limit = np.minimum(class_limit[row_cls][:, None], class_limit[col_cls][None, :])
+    rows, cols = assign(cost, class_limit[row_cls], class_limit[col_cls])
+    assert _check_matching(rows, cols, cost, limit) == pytest.approx(_best_weight(cost, limit), abs=1e-12)
+
+
+def test_sparse_and_dense_solvers_agree_on_a_large_sparse_problem(monkeypatch):
+    rng = np.random.default_rng(7)
+    cost = np.full((400, 300), np.inf)
+    i, j = rng.integers(0, 400, 900), rng.integers(0, 300, 900)
+    cost[i, j] = rng.uniform(0.0, 1.0, 900)
+    limit = np.full(cost.shape, 0.8)
+    sparse = _check_matching(*assign(cost, 0.8), cost, limit)          # 400 + 300 > DENSE_MAX
+    monkeypatch.setattr(assignment, "DENSE_MAX", 10 ** 6)
+    dense = _check_matching(*assign(cost, 0.8), cost, limit)
+    assert sparse == pytest.approx(dense, abs=1e-9) and sparse > 0
+
+
+def test_pairs_over_the_cap_are_cut_cheapest_kept_and_counted():
+    cost = np.array([[0.1, 0.2], [0.3, 0.9]])
+    rows, cols = assign(cost, 1.0)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == [(0, 1), (1, 0)]      # 0.8 + 0.7 > 0.9 + 0.1
+    stats = Counter()
+    rows, cols = assign(cost, 1.0, max_pairs=2, stats=stats)                 # only (0, 0) and (0, 1) stay
+    assert list(zip(rows.tolist(), cols.tolist())) == [(0, 0)]
+    assert stats["assign_pairs_over_cap"] == 2
 
 
 def test_empty_and_all_inf():

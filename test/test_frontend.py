@@ -96,11 +96,11 @@ def test_transform_detections_hand_computed():
     np.testing.assert_array_equal(w.label, d.label)
 
 
-def builder_with_camera(poses, frame="CAM_FRONT"):
+def builder_with_camera(poses, frame="CAM_FRONT", **caps):
     cams = CameraRegistry()
     cams.set_intrinsics("CAM_FRONT", K, 1600, 900, frame)
     cams.set_extrinsics("CAM_FRONT", CAM2EGO)
-    return TickBuilder(poses, cams, world_frame="map", ego_frame="base_link")
+    return TickBuilder(poses, cams, world_frame="map", ego_frame="base_link", **caps)
 
 
 def test_sync_tick_moves_ego_detections_to_world_and_uses_each_camera_stamp():
@@ -147,6 +147,23 @@ def test_unusable_ticks_and_cameras_are_counted():
     assert s["no_camera_info"] == {"CAM_BACK": 1}
     assert s["camera_no_pose"] == {"CAM_FRONT": 1}
     assert s["camera_frame_mismatch"] == {"CAM_FRONT": 1}
+
+
+def test_rows_over_the_caps_keep_the_best_scores_in_order_and_are_counted():
+    poses = PoseBuffer()
+    poses.add(0.0, np.eye(4))
+    builder = builder_with_camera(poses, max_rows_3d=2, max_rows_2d=1)
+    boxes = [[float(k), 0.0, 0.0, 2, 4, 1.5, 0.0] for k in range(4)]
+    d3 = Detections3D(np.array(boxes), np.zeros((4, 2)), [0.3, 0.9, 0.5, 0.9], np.full(4, CLASS_INDEX["car"]))
+    d2 = Detections2D([[1.0, 2.0, 30.0, 40.0], [50.0, 60.0, 70.0, 80.0]], [0.4, 0.7], [CLASS_INDEX["car"]] * 2)
+    tick = builder.build(RawTick(stamp=0.0, sync=True, lidar=ma.Decoded3D(d3, 0.0, "map"),
+                                 cameras={"CAM_FRONT": (0.0, ma.Decoded2D(d2, 0.0, "CAM_FRONT"))}))
+    assert tick.dets3d.boxes[:, 0].tolist() == [1.0, 3.0] and tick.dets3d.score.tolist() == [0.9, 0.9]
+    assert tick.cameras[0].dets.score.tolist() == [0.7]
+    s = builder.stats
+    assert s["rows_over_cap_3d"] == 2 and s["rows_over_cap_2d"] == {"CAM_FRONT": 1}
+    with pytest.raises(ValueError, match="max_rows"):
+        TickBuilder(poses, CameraRegistry(), max_rows_3d=0)
 
 
 # --------------------------------------------------------------------------------- real nuScenes rig

@@ -165,8 +165,10 @@ def _run_phases(rig: Rig) -> None:
     # a repeated stamp, a stamp older than the last tick
     rig.send(("lidar", good3d(13.0)), ("lidar", good3d(12.9)))
     assert rig.node.events["sync_ticks"] == 1
+    # stamps of 0, negative or far in the future are dropped and counted, not taken for a looped bag
+    rig.send(("lidar", good3d(0.0)), ("lidar", good3d(-3.0)), ("lidar", good3d(2.0 ** 31 - 1)))
     # a jump back in time (a looped bag) resets the tracker; the node still tracks
-    rig.send(("lidar", good3d(5.0)))
+    rig.send(("lidar", good3d(10.0)))
     rig.spin_until(lambda: len(rig.tracks) == 2 and len(rig.markers) == 2)
 
     expected = {
@@ -177,13 +179,13 @@ def _run_phases(rig: Rig) -> None:
         "camera.CAM_FRONT.rows.non_finite": 1, "camera.CAM_FRONT.rows.empty_box": 1,
         "tick.no_camera_info.CAM_FRONT": 1, "tick.camera_frame_mismatch.CAM_BACK": 1,
         "tick.unknown_frame": 1, "tick.no_pose": 1,
-        "buffer.duplicate": 1, "buffer.late": 1, "buffer.late_by_source.lidar": 1,
+        "buffer.duplicate": 1, "buffer.late": 1, "buffer.late_by_source.lidar": 1, "buffer.implausible_stamp": 3,
         "buffer.forced": 3, "buffer.missing_camera.CAM_FRONT": 3, "buffer.missing_camera.CAM_BACK": 3,
     }
     assert {k: v for k, v in rig.node.drop_counts().items() if v} == expected
 
     first, after_reset = decode_tracks(rig.tracks[0]), decode_tracks(rig.tracks[1])
-    assert first.tracks.id.tolist() == [0] and after_reset.tracks.id.tolist() == [0]
+    assert first.tracks.id.tolist() == [0] and after_reset.tracks.id.tolist() == [1]   # ids are never reused
     np.testing.assert_allclose(first.tracks.boxes[0, :6], GOOD_BOX[:6], atol=1e-5)
     assert rig.markers[0].markers[0].action != DELETEALL and rig.markers[1].markers[0].action == DELETEALL
 
@@ -196,7 +198,7 @@ def _run_phases(rig: Rig) -> None:
     assert ticks["sync_ticks"] == "2" and ticks["tracker_resets"] == "1" and ticks["tracks"] == "1"
     assert float(ticks["latency_p99_ms"]) >= float(ticks["latency_p50_ms"]) > 0
     inputs = status["fusion_poly: inputs"]
-    assert inputs["/lidar/detections received"] == "9" and inputs["/ego/odometry received"] == "43"
+    assert inputs["/lidar/detections received"] == "12" and inputs["/ego/odometry received"] == "43"
 
 
 @pytest.fixture(scope="module")
@@ -246,6 +248,7 @@ def test_fuzzed_tables_never_escape_the_counters(lone_node, cloud, camera):
     _callback(node, topic)(cloud)
     after = node.buffer.stats
     handled = (node.drops[key] - before_errors) + sum(after[k] - before[k] for k in
-                                                     ("accepted", "duplicate", "late", "bad_stamp"))
+                                                     ("accepted", "duplicate", "late", "bad_stamp",
+                                                      "implausible_stamp"))
     assert handled == 1
     assert not any(k.startswith("internal_error") or k == "tracker_error" for k in node.drops)

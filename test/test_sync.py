@@ -123,7 +123,7 @@ def test_unknown_source_and_bad_stamp_are_counted():
 def test_time_jump_back_resets_and_flags_next_tick():
     buf = TimestampBuffer(["A"], max_latency=0.3)
     msgs = [("lidar", 50.0, "L50"), ("A", 50.01, "a50"), ("A", 50.2, "a50m"), ("lidar", 50.5, "L50.5"),
-            ("lidar", 10.0, "L10"), ("A", 10.0, "a10"), ("lidar", 10.5, "L10.5")]
+            ("lidar", 49.0, "L49"), ("A", 49.0, "a49"), ("lidar", 49.5, "L49.5")]
     ticks = []
     for k, (src, stamp, payload) in enumerate(msgs):
         buf.push(src, stamp, payload, arrival=float(k))        # arrival order = list order
@@ -131,9 +131,30 @@ def test_time_jump_back_resets_and_flags_next_tick():
     ticks += buf.flush()
     assert [(t.stamp, t.sync, t.reset_before) for t in ticks] == [
         (50.0, True, False), (50.2, False, False), (50.5, True, False),   # old timeline drained on reset
-        (10.0, True, True), (10.5, True, False)]
-    assert ticks[3].cameras == {"A": (10.0, "a10")}
+        (49.0, True, True), (49.5, True, False)]
+    assert ticks[3].cameras == {"A": (49.0, "a49")}
     assert buf.stats["resets"] == 1 and buf.stats["late"] == 0
+
+
+def test_implausible_stamps_are_dropped_and_counted_not_a_reset():
+    buf = TimestampBuffer(["A"], max_latency=0.3, reset_jump=1.0, max_forward_jump=10.0)
+    good = [("lidar", 50.0), ("A", 50.01), ("lidar", 50.5)]
+    stray = [("lidar", 0.0), ("A", -3.0), ("lidar", 48.9), ("lidar", 2.0 ** 31 - 1), ("A", 61.0)]
+    accepted = [buf.push(src, stamp, None, arrival=50.0) for src, stamp in good + stray + [("lidar", 49.2)]]
+    ticks = buf.flush()
+    assert accepted == [True] * 3 + [False] * 5 + [True]              # 49.2: a loop back inside the timeline
+    assert buf.stats["implausible_stamp"] == 5 and buf.stats["late"] == 0 and buf.stats["resets"] == 1
+    assert [(t.stamp, t.reset_before) for t in ticks] == [(50.0, False), (50.5, False), (49.2, True)]
+
+
+def test_consecutive_stamps_of_an_earlier_bag_start_a_new_timeline():
+    buf = TimestampBuffer(["A"], max_latency=0.3, timeline_confirm=3)
+    assert buf.push("lidar", 50.0, "L50", 50.0)
+    pushed = [buf.push("lidar", t, f"L{t}", 60.0) for t in (10.0, 10.5, 11.0, 11.5)]
+    assert pushed == [False, False, True, True]
+    ticks = buf.flush()
+    assert [(t.stamp, t.reset_before) for t in ticks] == [(50.0, False), (11.0, True), (11.5, False)]
+    assert buf.stats["implausible_stamp"] == 2 and buf.stats["resets"] == 1
 
 
 def test_looped_bag_replays_the_same_ticks_after_a_reset():

@@ -93,18 +93,21 @@ def test_async_ticks_are_ignored_when_switched_off():
 
 # ------------------------------------------------------------------ determinism and reset
 
-def test_two_runs_are_identical_and_reset_starts_over():
+def test_two_runs_are_identical_and_reset_starts_over_with_fresh_ids():
     ticks = _scene()
     trk, first = _run(ticks)
     _, second = _run(ticks)
     for a, b in zip(first, second):
         _same(a, b)
     stats = dict(trk.stats)
+    ids_used = trk.next_id
+    assert ids_used > 0
     trk.reset()
-    assert len(trk.tracks) == 0 and trk.next_id == 0 and not trk.stats
+    assert len(trk.tracks) == 0 and trk.next_id == ids_used and not trk.stats
     again = [trk.step(t) for t in ticks]                 # the first stamp (0.0) is accepted after reset
-    for a, b in zip(first, again):
-        _same(a, b)
+    for a, b in zip(first, again):                       # same tracks, ids continued: none is reused
+        np.testing.assert_array_equal(b.id, a.id + ids_used)
+        _same(a, replace(b, id=b.id - ids_used))
     assert dict(trk.stats) == stats
 
 

@@ -1,18 +1,28 @@
 """Linear assignment with lapjv-style cost limits, class gating and a centre-distance gate."""
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 from .geometry import iou_2d
 
+MAX_PAIRS = 5000      # eligible pairs per solve (nuScenes density: <= 100, 3x density: <= 330)
+DENSE_MAX = 600       # rows + columns up to which the dense solver is used (3x nuScenes density: <= 430)
 
-def assign(cost: np.ndarray, row_limit, col_limit=None) -> tuple[np.ndarray, np.ndarray]:
+
+def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAIRS,
+           stats: Counter | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Maximum-weight matching with weights (limit - cost): lapjv's `cost_limit` semantics.
 
-    The (R+M)-square matrix holds `cost` top-left, real-to-dummy entries at limit/2 and dummy-to-dummy
-    zeros, so a pair is worth matching only while its cost is below the limit (per row and column limits
-    allow one solve over several class slices). Returns matched (rows, cols).
+    Every row and column has a dummy partner at limit/2, so a pair is worth matching only while its cost is
+    below the limit (per row and column limits allow one solve over several class slices). Bounded work: of
+    more than `max_pairs` eligible pairs only the `max_pairs` cheapest stay (the rest are counted in
+    stats["assign_pairs_over_cap"]), and problems larger than DENSE_MAX rows + columns are solved on the
+    sparse graph of eligible pairs. Returns matched (rows, cols).
     """
     cost = np.asarray(cost, dtype=np.float64)
     r, m = cost.shape
@@ -22,22 +32,51 @@ def assign(cost: np.ndarray, row_limit, col_limit=None) -> tuple[np.ndarray, np.
         col_limit = row_limit
     row_limit = np.broadcast_to(np.asarray(row_limit, dtype=np.float64), (r,))
     col_limit = np.broadcast_to(np.asarray(col_limit, dtype=np.float64), (m,))
-    limit_pair = np.minimum(row_limit[:, None], col_limit[None, :])
-    eligible = np.isfinite(cost) & (cost <= limit_pair)
+    eligible = np.isfinite(cost) & (cost <= np.minimum(row_limit[:, None], col_limit[None, :]))
+    n_pairs = int(np.count_nonzero(eligible))
+    if n_pairs > max_pairs:
+        i, j = np.nonzero(eligible)
+        cut = np.argsort(cost[i, j], kind="stable")[max_pairs:]
+        eligible[i[cut], j[cut]] = False
+        if stats is not None:
+            stats["assign_pairs_over_cap"] += n_pairs - max_pairs
     rows = np.flatnonzero(eligible.any(axis=1))
     cols = np.flatnonzero(eligible.any(axis=0))
     if len(rows) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    nr, nc = len(rows), len(cols)
+    solve = _solve_dense if len(rows) + len(cols) <= DENSE_MAX else _solve_sparse
+    ri, ci = solve(cost[rows][:, cols], eligible[rows][:, cols], row_limit[rows] / 2, col_limit[cols] / 2)
+    return rows[ri], cols[ci]
+
+
+def _solve_dense(cost: np.ndarray, eligible: np.ndarray, row_dummy: np.ndarray, col_dummy: np.ndarray):
+    """The (R+C)-square matrix: `cost` top-left, real-to-dummy pairs on two diagonals, dummy-to-dummy zeros."""
+    nr, nc = cost.shape
     big = np.zeros((nr + nc, nr + nc))
-    big[:nr, :nc] = np.where(eligible[rows][:, cols], cost[rows][:, cols], np.inf)
+    big[:nr, :nc] = np.where(eligible, cost, np.inf)
     big[:nr, nc:] = np.inf
     big[nr:, :nc] = np.inf
-    big[np.arange(nr), nc + np.arange(nr)] = row_limit[rows] / 2               # real-to-dummy pairs
-    big[nr + np.arange(nc), np.arange(nc)] = col_limit[cols] / 2
+    big[np.arange(nr), nc + np.arange(nr)] = row_dummy
+    big[nr + np.arange(nc), np.arange(nc)] = col_dummy
     ri, ci = linear_sum_assignment(big)
     real = (ri < nr) & (ci < nc)
-    return rows[ri[real]], cols[ci[real]]
+    return ri[real], ci[real]
+
+
+def _solve_sparse(cost: np.ndarray, eligible: np.ndarray, row_dummy: np.ndarray, col_dummy: np.ndarray):
+    """The same problem on its sparse graph: eligible pairs, each row's and column's dummy, and a dummy-to-dummy
+    edge per eligible pair (all a full matching needs). Weights are shifted by 1 (every full matching has
+    R + C edges, so the optimum is unchanged; no edge weighs 0)."""
+    nr, nc = cost.shape
+    i, j = np.nonzero(eligible)
+    ar_r, ar_c = np.arange(nr), np.arange(nc)
+    left = np.concatenate([i, ar_r, nr + ar_c, nr + j])
+    right = np.concatenate([j, nc + ar_r, ar_c, nc + i])
+    weight = np.concatenate([cost[i, j], row_dummy, col_dummy, np.zeros(len(i))]) + 1.0
+    graph = csr_matrix((weight, (left, right)), shape=(nr + nc, nr + nc))
+    ri, ci = min_weight_full_bipartite_matching(graph)
+    real = (ri < nr) & (ci < nc)
+    return ri[real], ci[real]
 
 
 def gated_cost(similarity: np.ndarray, row_label: np.ndarray, col_label: np.ndarray,
@@ -52,7 +91,8 @@ def gated_cost(similarity: np.ndarray, row_label: np.ndarray, col_label: np.ndar
 
 
 def match_image_boxes(box2d: np.ndarray, valid: np.ndarray, row_label: np.ndarray, row_limit: np.ndarray,
-                      det_boxes: np.ndarray, det_label: np.ndarray, col_limit: np.ndarray):
+                      det_boxes: np.ndarray, det_label: np.ndarray, col_limit: np.ndarray,
+                      stats: Counter | None = None):
     """`assign` on cost 1 - IoU2D, class-gated, of projected boxes (rows; invalid ones have IoU 0) to 2D
     detections. The IoU matrix is built for the valid rows only when no limit pair reaches 1, where an
     invalid row's cost could not be eligible. Returns matched (rows, cols)."""
@@ -64,6 +104,6 @@ def match_image_boxes(box2d: np.ndarray, valid: np.ndarray, row_label: np.ndarra
     else:
         rows = np.arange(len(box2d))
         cost = gated_cost(iou_2d(box2d, det_boxes, valid), row_label, det_label)
-    r, c = assign(cost, row_limit[rows], col_limit)
+    r, c = assign(cost, row_limit[rows], col_limit, stats=stats)
     return rows[r], c
 

@@ -1,6 +1,7 @@
 """FACM: the frequency-aware cascade matching of detections to predicted tracks."""
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,17 +48,17 @@ def gated_cost_3d(dets: np.ndarray, det_label: np.ndarray, tracks: np.ndarray, t
 
 
 def match_3d(dets: Detections3D, track_boxes: np.ndarray, track_label: np.ndarray, limit: np.ndarray,
-             metric: tuple[str, ...], gate: float) -> tuple[np.ndarray, np.ndarray]:
+             metric: tuple[str, ...], gate: float, stats: Counter | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Stage 1/2: per-class cost limits on 1 - A-gIoU, class and centre-distance gates."""
     if len(dets) == 0 or len(track_boxes) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     cost = gated_cost_3d(dets.boxes, dets.label, track_boxes, track_label, metric, gate)
-    return assign(cost, limit[dets.label], limit[track_label])
+    return assign(cost, limit[dets.label], limit[track_label], stats=stats)
 
 
 def match_2d(track_boxes: np.ndarray, track_label: np.ndarray, track_velocity: np.ndarray,
              cameras: tuple[CameraView, ...], dets2d: tuple[Detections2D, ...], stamp: float,
-             limit: np.ndarray, time_shift: bool, integer: bool) -> CameraMatches:
+             limit: np.ndarray, time_shift: bool, integer: bool, stats: Counter | None = None) -> CameraMatches:
     """Stage 3 and async ticks: project tracks into each camera (at its own stamp) and match by 2D IoU."""
     if len(track_boxes) == 0 or not cameras:
         return CameraMatches.empty()
@@ -71,7 +72,7 @@ def match_2d(track_boxes: np.ndarray, track_label: np.ndarray, track_velocity: n
         if len(d2) == 0:
             continue
         rows, cols = match_image_boxes(box2d[c], valid[c], track_label, limit[track_label], d2.boxes, d2.label,
-                                       limit[d2.label])
+                                       limit[d2.label], stats)
         out.append((rows, np.full_like(rows, c), cols, d2.score[cols]))
     if not out:
         return CameraMatches.empty()

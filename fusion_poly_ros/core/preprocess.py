@@ -57,7 +57,7 @@ def _keep(drops: Counter, checks: list[tuple[str, np.ndarray]]) -> np.ndarray:
 
 
 def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParams,
-         integer_projection: bool) -> FusedDetections:
+         integer_projection: bool, stats: Counter | None = None) -> FusedDetections:
     """Per camera, match projected 3D boxes to 2D boxes by IoU (per-class cost limits); group the results."""
     pairs = []                                          # (det, camera, det2d) per match
     pure2d = []
@@ -68,7 +68,7 @@ def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParam
             pure2d.append(d2)
             continue
         rows, cols = match_image_boxes(box2d[c], valid[c], dets.label, params.fusion_thre[dets.label], d2.boxes,
-                                       d2.label, params.fusion_thre[d2.label])
+                                       d2.label, params.fusion_thre[d2.label], stats)
         order = np.lexsort((rows, dets.label[rows]))    # class order, then 3D index, as the reference
         rows, cols = rows[order], cols[order]
         pairs.append(np.stack([rows, np.full_like(rows, c), cols], axis=1))

@@ -66,12 +66,12 @@ class FusionPolyTracker:
         self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
         self._noise = self._noise_tables()
         self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
+        self.next_id = 0
         self.reset()
 
     def reset(self) -> None:
-        """Forget all tracks, ids and the clock."""
+        """Forget all tracks and the clock; ids keep counting, so no id is reused by one tracker."""
         self.tracks = TrackState()
-        self.next_id = 0
         self.last_stamp: float | None = None
         self.last_output = Tracks.empty()
         self.stats: Counter = Counter()
@@ -148,7 +148,7 @@ class FusionPolyTracker:
         sw, p = self.cfg.switches, self.params
         # 3D-2D fusion is pre-processing, not FACM: with every switch off (the paper's baseline) mix rows still
         # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
-        fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
+        fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection, self.stats)
         pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
                                                        self.cfg.association["nms_gate"]))
         mix = fused.mix
@@ -185,7 +185,7 @@ class FusionPolyTracker:
         idx = np.flatnonzero(free)
         metric = self.params.metric if facm else ("agiou_3d",) * len(CLASSES)
         rows, cols = match_3d(dets, prior_boxes[idx], self.tracks.label[idx], limit, metric,
-                              self.cfg.association["center_gate"])
+                              self.cfg.association["center_gate"], self.stats)
         return rows, idx[cols]
 
     def _stage_2d(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray], free: np.ndarray,
@@ -196,7 +196,7 @@ class FusionPolyTracker:
         boxes, vel = prior[0][idx], prior[1][idx]
         shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
-                     self.gaam.integer_projection)
+                     self.gaam.integer_projection, self.stats)
         if not len(m.track):
             return
         local = np.unique(m.track)

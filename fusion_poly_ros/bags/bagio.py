@@ -140,8 +140,29 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None) -> Iter
             conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
             for conn, stamp, raw in reader.messages(connections=conns):
                 yield ReadMessage(conn.topic, conn.msgtype, stamp, types.deserialize(raw, conn.msgtype))
-    except (OSError, KeyError) as exc:
-        raise UserError(f"{path}: cannot read bag ({exc})") from exc
+    except UserError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - rosbags and mcap raise many unrelated types for broken files
+        raise UserError(f"{path}: cannot read bag ({type(exc).__name__}: {exc}); truncated, or not a rosbag2/MCAP "
+                        "bag?") from exc
+
+
+def check_output_path(path: str | Path, option: str) -> Path:
+    """`path` as an output file: not a directory, and its parent a directory (created if missing)."""
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{option} {path}: is a directory, expected a file name")
+    if path.parent.exists() and not path.parent.is_dir():
+        raise UserError(f"{option} {path}: {path.parent} is not a directory")
+    return path
+
+
+def topics_of(messages: Iterable[ReadMessage]) -> dict[str, int]:
+    """Message count per topic."""
+    counts: dict[str, int] = {}
+    for m in messages:
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    return counts
 
 
 def topic_qos(path: str | Path) -> dict[str, list]:

@@ -24,7 +24,8 @@ from fusion_poly_ros.nuscenes.formats import tracking_records, write_submission
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer
 
 from . import layout
-from .bagio import BagMessage, ReadMessage, find_bags, read_messages, rosbags_types, write_mcap
+from .bagio import (BagMessage, ReadMessage, check_output_path, find_bags, read_messages, rosbags_types, topics_of,
+                    write_mcap)
 
 
 @dataclass(frozen=True)
@@ -218,6 +219,7 @@ def replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings 
 def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings) -> BagResult:
     t0 = time.perf_counter()
     messages = list(read_messages(bag))
+    _require_lidar(bag, messages)
     cameras = [c for c in CAMERAS if any(m.topic == layout.camera_topic(c, "detections_2d") for m in messages)]
     topics = _Topics(CAMERAS)
     messages.sort(key=lambda m: (m.log_time, topics.rank.get(m.topic, 99)))
@@ -230,6 +232,13 @@ def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings
             state.counts[f"unknown_topic[{m.topic}]"] += 1
     state.finish()
     return state.result(time.perf_counter() - t0)
+
+
+def _require_lidar(bag: str | Path, messages: Sequence[ReadMessage]) -> None:
+    """A bag without a single message on the LiDAR topic would track nothing: an error listing its topics."""
+    if not any(m.topic == layout.LIDAR_TOPIC for m in messages):
+        topics = ", ".join(f"{t} ({n})" for t, n in sorted(topics_of(messages).items())) or "none"
+        raise UserError(f"{bag}: no message on {layout.LIDAR_TOPIC}, nothing to track; the bag's topics: {topics}")
 
 
 def replay_job(args: tuple) -> BagResult:
@@ -246,16 +255,34 @@ def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | P
     at every tick. The merge follows the order of the bags, so the output does not depend on `jobs`.
     """
     bags = find_bags(paths)
+    out = None if out is None else check_output_path(out, "--out")
+    out_bag = None if out_bag is None else check_output_path(out_bag, "--out-bag")
     settings = settings or ReplaySettings()
     if out_bag is not None and not settings.keep_ticks:
         settings = ReplaySettings(settings.buffer, settings.max_pose_extrapolation, keep_ticks=True)
     results = run_jobs(replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
     replay = ReplayResult(results, submission_results(results))
-    if out is not None:
-        write_submission(out, replay.results)
-    if out_bag is not None:
-        write_tracks_bag(out_bag, results)
+    _write_all([(out, lambda p: write_submission(p, replay.results)),
+                (out_bag, lambda p: write_tracks_bag(p, results))])
     return replay
+
+
+def _write_all(outputs: list[tuple[Path | None, Any]]) -> None:
+    """Write every output to a temporary name first and rename all at the end: no partial result is left."""
+    done: list[tuple[Path, Path]] = []
+    try:
+        for path, write in outputs:
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.partial")
+                done.append((tmp, path))
+                write(tmp)
+    except BaseException:
+        for tmp, _ in done:
+            tmp.unlink(missing_ok=True)
+        raise
+    for tmp, path in done:
+        tmp.replace(path)
 
 
 def run_jobs(fn, args: list[tuple], jobs: int, progress: bool, desc: str, unit: str = "bag") -> list:
@@ -285,8 +312,12 @@ def run_jobs(fn, args: list[tuple], jobs: int, progress: bool, desc: str, unit: 
 def submission_results(bags: Sequence[BagResult]) -> dict[str, list[dict]]:
     """Tracking-submission boxes per sample token, bag by bag in log order (empty lists included)."""
     results: dict[str, list[dict]] = {}
+    source: dict[str, str] = {}
     for b in bags:
         for token in b.tokens:
+            if source.setdefault(token, b.bag) != b.bag:
+                raise UserError(f"sample {token} is in {source[token]} and in {b.bag}: two copies of one scene? "
+                                "Replay each scene once")
             tracks = b.keyframes.get(token)
             results[token] = tracking_records(token, tracks) if tracks is not None else []
     return results

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import positive_int
+
 NAME = "ablation"
 HELP = "run the paper's ablation Exp0..Exp7 (async data, FACM, FATE, GAAM) on bags; write a markdown table"
 
@@ -15,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output directory: ablation.md, ablation.json, ExpN/")
     parser.add_argument("--config", default=None, help="tracker YAML whose switches are varied "
                                                        "(default: config/nuscenes.yaml)")
-    parser.add_argument("--jobs", type=int, default=1, help="parallel processes for replays and evaluations")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="parallel processes for replays and evaluations")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import positive_int
+
 NAME = "demo"
 HELP = "end to end on a small synthetic dataset: synth, convert, replay, devkit eval, BEV plot"
 
@@ -16,12 +18,15 @@ def _synth_default_scenes() -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="out/demo", help="output directory (default: out/demo)")
+    parser.add_argument("--out", default="out/demo", help="output directory (default: out/demo); must be new, "
+                                                          "empty or an earlier demo's")
+    parser.add_argument("--force", action="store_true",
+                        help="write into a non-empty directory the demo did not create (never over its files)")
     parser.add_argument("--scenes", type=int, default=None,
                         help="synthetic scenes (default: the synth command's default)")
     parser.add_argument("--seed", type=int, default=0, help="synthetic data seed (default: 0)")
     parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
-    parser.add_argument("--jobs", type=int, default=2, help="processes for replay and evaluation (default: 2)")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="processes for replay and evaluation (default: 2)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.replay import format_summary, tracker_config
     t0 = time.perf_counter()
     scenes = args.scenes if args.scenes is not None else _synth_default_scenes()
-    result = run_demo(args.out, tracker_config(args.config), scenes, seed=args.seed, jobs=args.jobs)
+    result = run_demo(args.out, tracker_config(args.config), scenes, seed=args.seed, jobs=args.jobs,
+                      force=args.force)
     print(format_summary(result.replay, time.perf_counter() - t0))
     print(format_table(result.tracker))
     print(f"demo: {scenes} synthetic scenes in {result.out}; BEV plot {result.bev_png}")

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import positive_int
+
 NAME = "eval"
 HELP = "evaluate a tracking submission with the nuScenes devkit (AMOTA, AMOTP, MOTA, IDS, FP, FN)"
 
@@ -13,12 +15,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
     parser.add_argument("--split", default="val", help="evaluation split (default: val)")
     parser.add_argument("--out", default=None, help="output directory (default: <results stem>_eval next to it)")
-    parser.add_argument("--jobs", type=int, default=1, help="classes accumulated in parallel (processes)")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="classes accumulated in parallel (processes)")
     parser.add_argument("--verbose", action="store_true", help="show the devkit's own output")
 
 
 def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table
+    from fusion_poly_ros.bags.submission import load_submission
+    load_submission(args.results)
     result = evaluate(args.results, args.dataroot, args.version, args.split, args.out, verbose=args.verbose,
                       jobs=args.jobs)
     print(format_table(result))

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import positive_int
+
 NAME = "replay"
 HELP = "replay bags through the node's buffer and the core; write a nuScenes tracking submission"
 
@@ -13,7 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="tracker YAML (default: config/nuscenes.yaml)")
     parser.add_argument("--out", required=True, help="output tracking submission JSON")
     parser.add_argument("--out-bag", default=None, help="also write ~/tracks and ~/markers of every tick to this MCAP")
-    parser.add_argument("--jobs", type=int, default=1, help="scenes replayed in parallel (processes)")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="scenes replayed in parallel (processes)")
 
 
 def run(args: argparse.Namespace) -> int:

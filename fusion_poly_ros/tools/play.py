@@ -71,11 +71,14 @@ def _open_reader(paths: Sequence[str | Path]) -> Any:
     missing = [str(p) for p in paths if not Path(p).exists()]
     if missing:
         raise UserError(f"bag not found: {', '.join(missing)}")
-    reader = AnyReader([Path(p) for p in paths])
+    empty = [str(p) for p in paths if Path(p).is_dir() and not any(Path(p).iterdir())]
+    if empty:
+        raise UserError(f"{', '.join(empty)}: empty directory, expected a rosbag2 directory or an .mcap file")
     try:
+        reader = AnyReader([Path(p) for p in paths])
         reader.open()
     except Exception as exc:  # rosbags raises several unrelated error types for unreadable bags
-        raise UserError(f"cannot open bag {', '.join(map(str, paths))}: {exc}") from exc
+        raise UserError(f"cannot open bag {', '.join(map(str, paths))}: {type(exc).__name__}: {exc}") from exc
     return reader
 
 

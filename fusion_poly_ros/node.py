@@ -32,11 +32,13 @@ from geometry_msgs.msg import TransformStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CameraInfo, PointCloud2  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from msg_adapters import topics as default_topics  # noqa: E402
@@ -50,6 +52,7 @@ from msg_adapters.tracks import encode_tracks  # noqa: E402
 from msg_adapters.transforms import pose_matrix  # noqa: E402
 from msg_adapters.vision import encode_tracks_detection3d_array, has_vision_msgs  # noqa: E402
 
+from fusion_poly_ros.bags.layout import GT_TOPIC, SAMPLE_TOKEN_TOPIC  # noqa: E402
 from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config  # noqa: E402
 from fusion_poly_ros.core.tracker import FusionPolyTracker  # noqa: E402
 from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D, Tracks  # noqa: E402
@@ -57,6 +60,7 @@ from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder  # 
 from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
                                               StatusEntry, drop_status, flatten_counts, input_status,
                                               tick_status)
+from fusion_poly_ros.node_guard import ERROR as LOG_ERROR, WARN as LOG_WARN, log_safely  # noqa: E402
 from fusion_poly_ros.paths import config_path  # noqa: E402
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer  # noqa: E402
 
@@ -286,27 +290,37 @@ class FusionPolyNode(Node):
         if has_vision_msgs(self.types):          # a full ROS install: also offer vision_msgs/Detection3DArray
             self.vision_pub = self.create_publisher(self.types.get("vision_msgs/msg/Detection3DArray"),
                                                     default_topics.TRACKS_VISION, outputs)
+        # bag-only topics, subscribed so that players waiting for subscribers (play --wait-for-subscribers) start
+        for topic, msg_type in ((SAMPLE_TOKEN_TOPIC, String), (GT_TOPIC, PointCloud2)):
+            self._subscribe(msg_type, topic, inputs, lambda msg: None, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
-        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics), clock=steady)
+        # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
+        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics), clock=steady,
+                          callback_group=MutuallyExclusiveCallbackGroup())
 
-    def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None]) -> None:
+    def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None],
+                   raw: bool = False) -> None:
         meter = self.meters.setdefault(self.resolve_topic_name(topic), RateMeter())
 
         def on_message(msg: Any) -> None:
             meter.tick(time.monotonic())
             callback(msg)
 
-        self.create_subscription(msg_type, topic, self._guard(topic, on_message), qos)
+        self.create_subscription(msg_type, topic, self._guard(topic, on_message), qos, raw=raw)
 
     def _guard(self, where: str, fn: Callable[..., None]) -> Callable[..., None]:
-        """Callbacks never raise: an unexpected exception is counted, logged (throttled) and swallowed."""
+        """Callbacks never raise: an unexpected exception is counted, logged (throttled) and swallowed; and
+        should counting or logging it fail too, that is swallowed as well (on stderr if at all possible)."""
         def guarded(*args: Any) -> None:
             try:
                 fn(*args)
             except Exception as exc:  # noqa: BLE001 - the node must survive any input
-                self._bad(f"internal_error.{where}", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}",
-                          error=True)
+                try:
+                    self._bad(f"internal_error.{where}", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}",
+                              error=True)
+                except Exception as inner:  # noqa: BLE001 - the guard itself must never take the node down
+                    log_safely(None, LOG_ERROR, f"{where}: {exc!r}; counting it failed: {inner!r}")   # to stderr
         return guarded
 
     # ------------------------------------------------------------------ input callbacks
@@ -463,8 +477,7 @@ class FusionPolyNode(Node):
         if suppressed is None:
             return
         more = f" (+{suppressed} similar since last report)" if suppressed else ""
-        logger = self.get_logger()
-        (logger.error if error else logger.warning)(f"{text}{more}")
+        log_safely(self.get_logger(), LOG_ERROR if error else LOG_WARN, f"{text}{more}")
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> list[StatusEntry]:
@@ -514,9 +527,10 @@ def _qos(reliability: str, durability: str, depth: int) -> Any:
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script `fusion_poly_node`: spin the node in a SingleThreadedExecutor until Ctrl-C."""
+    """Console script `fusion_poly_node`: spin the node until Ctrl-C or SIGTERM, in two threads (inputs and ticks
+    in one, /diagnostics in the other)."""
     rclpy.init(args=args)
-    node, executor = None, SingleThreadedExecutor()
+    node, executor = None, MultiThreadedExecutor(num_threads=2)
     try:
         node = FusionPolyNode()
         executor.add_node(node)

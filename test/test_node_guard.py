@@ -1,0 +1,113 @@
+"""The node's last line of defence: logging that cannot raise, a guard that cannot fail, the bag-only topics."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import PointCloud2  # noqa: E402
+
+from msg_adapters import encode_detections3d, get_msg_types  # noqa: E402
+
+from fusion_poly_ros.core.types import CLASS_INDEX, Detections3D  # noqa: E402
+from fusion_poly_ros.node import FusionPolyNode  # noqa: E402
+from fusion_poly_ros.node_guard import ERROR, WARN, TickWatch, log_safely  # noqa: E402
+
+TYPES = get_msg_types("rclpy")
+
+
+def make_node(ctx):
+    return FusionPolyNode(context=ctx, parameter_overrides=[Parameter("cameras", value=["CAM_FRONT"])])
+
+
+def callback(node, topic):
+    return next(s.callback for s in node.subscriptions if s.topic_name == topic)
+
+
+def car_table(stamp):
+    dets = Detections3D([[5.0, 1.0, 0.9, 1.9, 4.5, 1.7, 0.1]], None, [0.9], [CLASS_INDEX["car"]])
+    return encode_detections3d(dets, stamp, "map", TYPES)
+
+
+def tracker_of(node):
+    return node.tracker
+
+
+def test_rclpy_refuses_a_severity_change_at_one_call_site_and_log_safely_does_not_care(context):
+    logger = rclpy.logging.get_logger("guard_test")
+
+    def one_site(error):
+        (logger.error if error else logger.warning)("x")
+
+    one_site(False)
+    with pytest.raises(ValueError, match="severity"):
+        one_site(True)
+    for level in (WARN, ERROR, WARN, ERROR):
+        log_safely(logger, level, "no exception, whatever the order")
+
+
+def test_an_error_after_a_warning_never_escapes_the_guard(context):
+    node = make_node(context)
+    callback(node, "/lidar/detections")(PointCloud2())          # undecodable: counted, a warning logged
+    boom = node._guard("inject", lambda: 1 / 0)
+    boom()
+    boom()
+    drops = node.drop_counts()
+    assert drops["lidar.decode_error"] == 1 and drops["internal_error.inject"] == 2
+    node.destroy_node()
+
+
+def test_a_tracker_failure_after_warnings_resets_the_tracker_and_the_node_goes_on(context, monkeypatch):
+    node = make_node(context)
+    lidar = callback(node, "/lidar/detections")
+    lidar(PointCloud2())                                         # a warning first
+    monkeypatch.setattr(tracker_of(node), "step", lambda tick: 1 / 0)
+    lidar(car_table(10.0))
+    node.flush()                                                 # the tick is stepped: the tracker fails
+    assert node.drop_counts()["tracker_error"] == 1
+    monkeypatch.undo()
+    lidar(car_table(10.5))
+    node.flush()
+    assert len(node.last_tracks) == 1
+    node.destroy_node()
+
+
+def test_the_guard_survives_a_logger_that_raises(context, monkeypatch, capsys):
+    node = make_node(context)
+
+    class Broken:
+        def __getattr__(self, name):
+            raise RuntimeError("logger gone")
+
+    monkeypatch.setattr(node, "get_logger", lambda: Broken())
+    callback(node, "/lidar/detections")(PointCloud2())
+    node._guard("inject", lambda: 1 / 0)()
+    assert node.drop_counts()["internal_error.inject"] == 1
+    assert "logger gone" in capsys.readouterr().err
+    node.destroy_node()
+
+
+def test_the_node_subscribes_to_the_bag_only_topics(context):
+    node = make_node(context)
+    topics = {s.topic_name for s in node.subscriptions}
+    assert {"/nuscenes/sample_token", "/nuscenes/gt"} <= topics
+    node.destroy_node()
+
+
+def test_tick_watch_counts_overruns_and_reports_a_tick_still_running(monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr("fusion_poly_ros.node_guard.time.monotonic", lambda: now[0])
+    watch = TickWatch(budget=0.1)
+    watch.start()
+    now[0] += 0.05
+    assert watch.stop() == pytest.approx(0.05) and watch.overruns == 0
+    watch.start()
+    now[0] += 0.25
+    snap = watch.snapshot()                                      # still running, already over budget
+    assert snap["tick_overruns"] == 1 and snap["tick_running_ms"] == pytest.approx(250.0)
+    watch.stop()
+    assert watch.snapshot() == {"tick_budget_ms": 100.0, "tick_overruns": 1, "tick_max_ms": pytest.approx(250.0),
+                                "tick_running_ms": 0.0}
+    assert np.isclose(watch.longest, 0.25)

@@ -18,6 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import sys  # noqa: E402  (imports after the environment set-up above)
+import threading  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 from collections import Counter, deque  # noqa: E402
@@ -57,14 +58,15 @@ from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_conf
 from fusion_poly_ros.core.tracker import FusionPolyTracker  # noqa: E402
 from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D, Tracks  # noqa: E402
 from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder  # noqa: E402
-from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
-                                              StatusEntry, drop_status, flatten_counts, input_status,
+from fusion_poly_ros.node_diagnostics import (ERROR, WARN, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
+                                              StatusEntry, drop_status, flatten_counts, fmt, input_status,
                                               tick_status)
-from fusion_poly_ros.node_guard import ERROR as LOG_ERROR, WARN as LOG_WARN, log_safely  # noqa: E402
+from fusion_poly_ros.node_guard import ERROR as LOG_ERROR, WARN as LOG_WARN, TickWatch, log_safely  # noqa: E402
 from fusion_poly_ros.paths import config_path  # noqa: E402
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer  # noqa: E402
 
 NODE_NAME = "fusion_poly"
+TICK_BUDGET = 0.1               # s: an input or timer callback (decoding + the ticks it completes) longer is an overrun
 CAMERA_PLACEHOLDER = "{camera}"
 RELIABILITIES = ("best_effort", "reliable")
 DURABILITIES = ("volatile", "transient_local")
@@ -244,6 +246,10 @@ class FusionPolyNode(Node):
         self._pose_newest = -np.inf
         self._pose_jumps = 0
         self._previous_drops: dict[str, int] = {}
+        self.watch = TickWatch(TICK_BUDGET)
+        self._busy = threading.Lock()             # held by every input and timer callback, not by /diagnostics
+        self._last_entries: list[StatusEntry] = []
+        self._overruns_reported = 0
         self._create_io()
         self.get_logger().info(
             f"tracking {len(s.cameras)} cameras ({', '.join(s.cameras)}), config {self.tracker.cfg.source}, "
@@ -296,8 +302,8 @@ class FusionPolyNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
         # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
-        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics), clock=steady,
-                          callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics, busy=False),
+                          clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
 
     def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None],
                    raw: bool = False) -> None:
@@ -309,10 +315,22 @@ class FusionPolyNode(Node):
 
         self.create_subscription(msg_type, topic, self._guard(topic, on_message), qos, raw=raw)
 
-    def _guard(self, where: str, fn: Callable[..., None]) -> Callable[..., None]:
+    def _guard(self, where: str, fn: Callable[..., None], busy: bool = True) -> Callable[..., None]:
         """Callbacks never raise: an unexpected exception is counted, logged (throttled) and swallowed; and
-        should counting or logging it fail too, that is swallowed as well (on stderr if at all possible)."""
+        should counting or logging it fail too, that is swallowed as well (on stderr if at all possible).
+        A `busy` callback (inputs, the poll timer) holds the node's state lock and is timed against the budget."""
         def guarded(*args: Any) -> None:
+            if busy:
+                with self._busy:
+                    self.watch.start()
+                    try:
+                        run(*args)
+                    finally:
+                        self.watch.stop()
+            else:
+                run(*args)
+
+        def run(*args: Any) -> None:
             try:
                 fn(*args)
             except Exception as exc:  # noqa: BLE001 - the node must survive any input
@@ -507,13 +525,38 @@ class FusionPolyNode(Node):
         return out
 
     def publish_diagnostics(self) -> None:
+        """Publish /diagnostics; while a callback holds the state (a long tick), the last statuses with the
+        running tick's time instead of waiting for it."""
+        if self._busy.acquire(blocking=False):
+            try:
+                self._last_entries = self.diagnostics()
+            finally:
+                self._busy.release()
+        entries = [StatusEntry(e.name, e.level, e.message, dict(e.values)) for e in self._last_entries]
+        self._add_watch(entries)
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        for e in self.diagnostics():
+        for e in entries:
             msg.status.append(DiagnosticStatus(
                 level=bytes([e.level]), name=e.name, message=e.message, hardware_id=self.get_fully_qualified_name(),
                 values=[KeyValue(key=k, value=v) for k, v in e.values.items()]))
         self.diagnostics_pub.publish(msg)
+
+    def _add_watch(self, entries: list[StatusEntry]) -> None:
+        """Tick budget figures into the ticks status; WARN while a tick runs over budget or overran since the
+        last report."""
+        snap = self.watch.snapshot()
+        ticks = next((e for e in entries if e.name.endswith(": ticks")), None)
+        if ticks is None:
+            return
+        ticks.values.update({k: fmt(v) for k, v in snap.items()})
+        budget, running = snap["tick_budget_ms"], snap["tick_running_ms"]
+        if running > budget:
+            ticks.level, ticks.message = WARN, f"a tick has been running for {running:.0f} ms (budget {budget:.0f} ms)"
+        elif snap["tick_overruns"] > self._overruns_reported:
+            ticks.level = WARN
+            ticks.message = f"{snap['tick_overruns']} callbacks over the {budget:.0f} ms budget so far"
+            self._overruns_reported = int(snap["tick_overruns"])
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -412,3 +412,40 @@ def format_report(r: SuiteReport) -> str:
     lines.append(f"reliability: SIGINT during a 10000-row tick: exit status {r.exit_code} after "
                  f"{r.sigint_exit_s:.2f} s")
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- bounded work, before and after
+def bounded_work(rows: int, ticks: int = 3, unbounded: bool = False, seed: int = 0) -> list[float]:
+    """Seconds per tick of the tick builder + tracker on `ticks` LiDAR tables of `rows` scattered boxes.
+
+    `unbounded` emulates the code before the caps: no row caps, no pair cap, the dense solver for every size.
+    """
+    from unittest import mock
+
+    from fusion_poly_ros.core import assignment
+    from fusion_poly_ros.core.config import default_config
+    from fusion_poly_ros.core.tracker import FusionPolyTracker
+    from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder
+    from fusion_poly_ros.sync import RawTick
+    from msg_adapters import Decoded3D
+    rng = np.random.default_rng(seed)
+    scene = Scene(SCENARIOS["nuscenes"], seed=seed)
+    big = 10 ** 9
+    builder = TickBuilder(PoseBuffer(), CameraRegistry(), WORLD, EGO, *((big, big) if unbounded else ()))
+    tracker = FusionPolyTracker(default_config())
+    base = _clutter_3d(rng, rows, scene, T0)
+    seconds = []
+    patches = (mock.patch.object(assignment, "DENSE_MAX", big), mock.patch.object(assignment, "MAX_PAIRS", big))
+    with patches[0] if unbounded else _nothing(), patches[1] if unbounded else _nothing():
+        for k in range(ticks):
+            dets = Detections3D(base.boxes + [0.5 * k, 0, 0, 0, 0, 0, 0], base.velocity, base.score, base.label)
+            t0 = time.perf_counter()
+            tick = builder.build(RawTick(stamp=T0 + 0.5 * k, sync=True, lidar=Decoded3D(dets, T0 + 0.5 * k, WORLD)))
+            tracker.step(tick)
+            seconds.append(time.perf_counter() - t0)
+    return seconds
+
+
+def _nothing():
+    from contextlib import nullcontext
+    return nullcontext()

@@ -111,3 +111,32 @@ def test_tick_watch_counts_overruns_and_reports_a_tick_still_running(monkeypatch
     assert watch.snapshot() == {"tick_budget_ms": 100.0, "tick_overruns": 1, "tick_max_ms": pytest.approx(250.0),
                                 "tick_running_ms": 0.0}
     assert np.isclose(watch.longest, 0.25)
+
+
+def test_a_tick_over_budget_is_reported_on_diagnostics_while_it_runs_and_after(context, monkeypatch):
+    node = make_node(context)
+    sent = []
+    monkeypatch.setattr(node.diagnostics_pub, "publish", sent.append)
+    now = [500.0]
+    monkeypatch.setattr("fusion_poly_ros.node_guard.time.monotonic", lambda: now[0])
+
+    def ticks_status():
+        status = next(s for s in sent[-1].status if s.name.endswith(": ticks"))
+        return status.level, status.message, {kv.key: kv.value for kv in status.values}
+
+    node.publish_diagnostics()
+    level, _, values = ticks_status()
+    assert level == b"\x00" and values["tick_overruns"] == "0" and values["tick_budget_ms"] == "100.000"
+    with node._busy:                                  # a callback holds the node: a long tick is running
+        node.watch.start()
+        now[0] += 0.5
+        node.publish_diagnostics()                    # does not wait for it
+        level, message, values = ticks_status()
+        assert level == b"\x01" and "running for 500 ms" in message and values["tick_running_ms"] == "500.000"
+        node.watch.stop()
+    node.publish_diagnostics()
+    level, message, values = ticks_status()
+    assert level == b"\x01" and values["tick_overruns"] == "1" and values["tick_max_ms"] == "500.000"
+    node.publish_diagnostics()                        # reported once: back to OK
+    assert ticks_status()[0] == b"\x00"
+    node.destroy_node()

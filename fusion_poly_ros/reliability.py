@@ -416,7 +416,8 @@ def format_report(r: SuiteReport) -> str:
 
 # ----------------------------------------------------------------------------- bounded work, before and after
 def bounded_work(rows: int, ticks: int = 3, unbounded: bool = False, seed: int = 0) -> list[float]:
-    """Seconds per tick of the tick builder + tracker on `ticks` LiDAR tables of `rows` scattered boxes.
+    """CPU seconds per tick (of this process: robust to a busy machine) of the tick builder + tracker on `ticks`
+    LiDAR tables of `rows` scattered boxes.
 
     `unbounded` emulates the code before the caps: no row caps, no pair cap, the dense solver for every size.
     """
@@ -439,10 +440,10 @@ def bounded_work(rows: int, ticks: int = 3, unbounded: bool = False, seed: int =
     with patches[0] if unbounded else _nothing(), patches[1] if unbounded else _nothing():
         for k in range(ticks):
             dets = Detections3D(base.boxes + [0.5 * k, 0, 0, 0, 0, 0, 0], base.velocity, base.score, base.label)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             tick = builder.build(RawTick(stamp=T0 + 0.5 * k, sync=True, lidar=Decoded3D(dets, T0 + 0.5 * k, WORLD)))
             tracker.step(tick)
-            seconds.append(time.perf_counter() - t0)
+            seconds.append(time.process_time() - t0)
     return seconds
 
 

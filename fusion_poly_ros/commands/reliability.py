@@ -41,5 +41,5 @@ def _bounded_work(rows: int) -> int:
     for label, unbounded in (("with the caps", False), ("without (before)", True)):
         seconds = bounded_work(rows, unbounded=unbounded)
         print(f"reliability: {rows}-row 3D tables {label}: " + ", ".join(f"{s:.2f}" for s in seconds) +
-              " s per tick", flush=True)
+              " CPU s per tick", flush=True)
     return 0

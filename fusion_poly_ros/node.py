@@ -431,8 +431,8 @@ class FusionPolyNode(Node):
 
     def _process(self, raw: RawTick, release_wall: float) -> None:
         if raw.reset_before:
-            self.get_logger().warning(f"input stamps jumped back in time (bag looped?) to {raw.stamp:.3f}: "
-                                      "tracker reset")
+            self._log_drop("tracker_reset", f"input stamps jumped back in time (bag looped?) to {raw.stamp:.3f}: "
+                           "tracker reset")
             self._reset_tracker()
         before = self.builder.stats
         tick = self.builder.build(raw)

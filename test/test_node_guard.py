@@ -140,3 +140,26 @@ def test_a_tick_over_budget_is_reported_on_diagnostics_while_it_runs_and_after(c
     node.publish_diagnostics()                        # reported once: back to OK
     assert ticks_status()[0] == b"\x00"
     node.destroy_node()
+
+
+def test_reset_warnings_are_throttled_and_ids_keep_counting(context, monkeypatch):
+    node = make_node(context)
+    lines = []
+
+    class Recorder:
+        def warning(self, text):
+            lines.append(text)
+
+        error = info = warning
+
+    monkeypatch.setattr(node, "get_logger", lambda: Recorder())
+    lidar = callback(node, "/lidar/detections")
+    ids = []
+    for stamp in (100.0, 102.0, 100.5, 102.5, 100.6, 102.6, 100.7):   # every jump back of > 1 s: a reset
+        lidar(car_table(stamp))
+        node.flush()
+        ids.append(int(node.last_tracks.id[0]) if len(node.last_tracks) else None)
+    resets = [line for line in lines if "jumped back in time" in line]
+    assert node.events["tracker_resets"] == 3 and len(resets) == 1
+    assert ids == [0, 0, 1, 1, 2, 2, 3]                     # one track per timeline, a fresh id after each reset
+    node.destroy_node()

@@ -3,6 +3,8 @@ import pytest
 
 from msg_adapters import topics
 
+from fusion_poly_ros.errors import UserError
+
 
 def test_default_input_names_are_relative_and_as_specified():
     assert (topics.DETECTIONS_3D, topics.EGO_POSE) == ("lidar/detections", "ego/odometry")
@@ -16,7 +18,7 @@ def test_unknown_camera_topic_kind_is_rejected(kind):
         topics.camera_topic("CAM_FRONT", kind)
 
 
-def test_a_bag_with_other_topic_names_is_counted_not_silently_empty(tmp_path):
+def test_a_bag_with_other_topic_names_is_an_error_listing_its_topics(tmp_path):
     from node_bag import messages
     from fusion_poly_ros.bags import layout
     from fusion_poly_ros.bags.bagio import BagMessage, write_rosbag2
@@ -26,7 +28,7 @@ def test_a_bag_with_other_topic_names_is_counted_not_silently_empty(tmp_path):
     specs = [layout.TopicSpec(renamed.get(s.name, s.name), s.msgtype, s.qos, s.rank) for s in layout.input_topics()]
     msgs = [BagMessage(renamed.get(m.topic, m.topic), m.log_time, m.msg) for m in messages()]
     write_rosbag2(tmp_path / "old", specs, msgs)
-    result = replay_bag(tmp_path / "old", default_config())
     n_lidar = sum(m.topic == layout.LIDAR_TOPIC for m in messages())
-    assert n_lidar > 0 and result.counts["unknown_topic[/detections_3d]"] == n_lidar
-    assert result.counts["sync_ticks"] == 0
+    with pytest.raises(UserError, match=f"no message on {layout.LIDAR_TOPIC}") as err:
+        replay_bag(tmp_path / "old", default_config())
+    assert n_lidar > 0 and f"/detections_3d ({n_lidar})" in str(err.value)

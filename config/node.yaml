@@ -25,6 +25,10 @@
     poll_period: 0.01             # s
     diagnostics_period: 1.0       # s
     log_throttle: 5.0             # s
+    limits:
+      max_rows_3d: 1000           # best-scored rows kept per 3D table
+      max_rows_2d: 300            # per camera message
+      tick_budget: 0.1            # s: a longer input callback is an overrun (on /diagnostics)
     qos:
       input_depth: 10
       input_reliability: best_effort

@@ -32,7 +32,7 @@ def car_table(stamp):
 
 
 def tracker_of(node):
-    return node.tracker
+    return node.pipeline.tracker
 
 
 def test_rclpy_refuses_a_severity_change_at_one_call_site_and_log_safely_does_not_care(context):
@@ -160,6 +160,6 @@ def test_reset_warnings_are_throttled_and_ids_keep_counting(context, monkeypatch
         node.flush()
         ids.append(int(node.last_tracks.id[0]) if len(node.last_tracks) else None)
     resets = [line for line in lines if "jumped back in time" in line]
-    assert node.events["tracker_resets"] == 3 and len(resets) == 1
+    assert node.pipeline.events["tracker_resets"] == 3 and len(resets) == 1
     assert ids == [0, 0, 1, 1, 2, 2, 3]                     # one track per timeline, a fresh id after each reset
     node.destroy_node()

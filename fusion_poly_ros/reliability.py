@@ -12,8 +12,8 @@ for) is fed, in this order:
                  with --wait-for-subscribers (which returns at once when the node subscribes to every topic);
   SIGINT         while the node works on a 10 000-row table: it must exit, promptly and with status 0.
 Checked: the node never dies; every message sent arrived (the node's per-topic receive counters) and so went
-through its counted paths; /diagnostics keeps coming (the largest gap is reported, also during the oversized
-tables); resident memory from after the oversized tables to the end.
+through its counted paths; /diagnostics keeps coming (the largest gap between their header stamps is reported,
+also around the oversized tables); resident memory from after the oversized tables to the end.
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ class SuiteReport:
     drops: dict[str, int] = field(default_factory=dict)         # the node's drop counters at the end
     ticks: dict[str, str] = field(default_factory=dict)         # the node's tick status at the end
     rss_mb: list[tuple[str, float]] = field(default_factory=list)
-    diag_gap_s: float = math.nan                                # largest gap between /diagnostics messages
+    diag_gap_s: float = math.nan                                # largest gap between /diagnostics stamps
     diag_gap_oversized_s: float = math.nan
     p99_dense_ms: float = math.nan
     play_wait_s: float = math.nan                               # play --wait-for-subscribers start-up
@@ -85,9 +85,10 @@ class Suite:
         self.scene = Scene(SCENARIOS["nuscenes"], seed=0)
         self.bench = Bench(node, self.stream, markers=False)
         self._deepen_publishers(node)
-        self.diag_times: list[float] = []
+        self.diag_times: list[float] = []         # header stamps: when the node published (this process may lag)
         self.bench.node.create_subscription(
-            _diag_type(), "/diagnostics", lambda _: self.diag_times.append(time.monotonic()), 100)
+            _diag_type(), "/diagnostics",
+            lambda msg: self.diag_times.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec), 1000)
         self.stamp = T0 + 6.2                 # next stamp for the hand-made phases
 
     def _deepen_publishers(self, node: Any) -> None:

@@ -90,7 +90,7 @@ class TrackedTick:
     tick: Tick
     tracks: Tracks
     release_wall: float
-    life: int                           # tracker resets before this tick (track ids restart after a reset)
+    life: int                           # tracker resets before this tick (ids keep counting across resets)
 
 
 def _newest_wall(raw: RawTick) -> float:

@@ -245,12 +245,13 @@ def test_submission_errors_name_the_sample_and_field(results, where):
 def test_eval_cli_writes_the_devkit_schema_with_either_engine(tmp_path):
     results = perturb(gt_submission(), 99)
     path = tmp_path / "results.json"
-    path.write_text(json.dumps({"meta": {"use_lidar": True}, "results": results}))
+    meta = {"use_camera": False, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
+    path.write_text(json.dumps({"meta": meta, "results": results}))
     for engine in ENGINES:
         assert main(["eval", str(path), "--dataroot", str(tiny_root()), "--version", VERSION, "--split", SPLIT,
                      "--out", str(tmp_path / engine), "--engine", engine]) == 0
     fast, devkit = (json.loads((tmp_path / e / SUMMARY_JSON).read_text()) for e in ("fast", "devkit"))
-    assert set(fast) == set(devkit) and fast["cfg"] == devkit["cfg"] and fast["meta"] == {"use_lidar": True}
+    assert set(fast) == set(devkit) and fast["cfg"] == devkit["cfg"] and fast["meta"] == meta
     assert summary_differences(devkit, fast) == []
     details = [json.loads((tmp_path / e / DETAILS_JSON).read_text()) for e in ("devkit", "fast")]
     assert details_differences(*details) == []

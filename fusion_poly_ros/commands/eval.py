@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import positive_int
+
 NAME = "eval"
 HELP = "evaluate a tracking submission: the devkit's metrics (AMOTA, AMOTP, MOTA, IDS, FP, FN) by a fast engine"
 
@@ -16,13 +18,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--engine", choices=("fast", "devkit"), default="fast",
                         help="fast: our vectorised implementation of the devkit's evaluation (same numbers); "
                              "devkit: the official TrackingEval (default: fast)")
-    parser.add_argument("--jobs", type=int, default=1,
+    parser.add_argument("--jobs", type=positive_int, default=1,
                         help="devkit engine: classes accumulated in parallel (processes)")
     parser.add_argument("--verbose", action="store_true", help="show the devkit's own output")
 
 
 def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table
+    from fusion_poly_ros.bags.submission import load_submission
+    load_submission(args.results)
     result = evaluate(args.results, args.dataroot, args.version, args.split, args.out, verbose=args.verbose,
                       jobs=args.jobs, engine=args.engine)
     print(format_table(result))

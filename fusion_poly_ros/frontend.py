@@ -19,9 +19,10 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from fusion_poly_ros.core.kalman import wrap_angle
 from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, Tick
 from fusion_poly_ros.sync import RawTick
-from msg_adapters.transforms import invert, wrap_angle
+from msg_adapters.transforms import invert
 
 
 class PoseBuffer:
@@ -140,7 +141,7 @@ class CameraRegistry:
     def set_intrinsics(self, name: str, K: np.ndarray, width: int, height: int, frame_id: str = "") -> None:
         """Store K (3x3), image size and the camera's frame id."""
         self._intrinsics[name] = (np.asarray(K, dtype=np.float64).reshape(3, 3), int(width), int(height),
-                                  _norm(frame_id))
+                                  norm_frame(frame_id))
 
     def set_extrinsics(self, name: str, cam_to_ego: np.ndarray) -> None:
         """Store T_ego<-cam (4x4)."""
@@ -175,7 +176,7 @@ class TickBuilder:
     def __init__(self, poses: PoseBuffer, cameras: CameraRegistry, world_frame: str = "map",
                  ego_frame: str = "base_link") -> None:
         self.poses, self.cameras = poses, cameras
-        self.world_frame, self.ego_frame = _norm(world_frame), _norm(ego_frame)
+        self.world_frame, self.ego_frame = norm_frame(world_frame), norm_frame(ego_frame)
         self._counts: dict[str, int] = {}
         self._per_camera: dict[str, dict[str, int]] = {
             "no_camera_info": {}, "camera_no_pose": {}, "camera_frame_mismatch": {}}
@@ -193,7 +194,7 @@ class TickBuilder:
         """The core Tick for `raw`, or None (counted)."""
         names = list(raw.cameras)
         stamps = [raw.cameras[n][0] for n in names]
-        needs_ego_pose = raw.sync and _norm(raw.lidar.frame_id) == self.ego_frame
+        needs_ego_pose = raw.sync and norm_frame(raw.lidar.frame_id) == self.ego_frame
         poses, ok = self.poses.at_many(stamps + ([raw.stamp] if needs_ego_pose else []))
         dets3d = Detections3D.empty()
         if raw.sync:
@@ -210,7 +211,7 @@ class TickBuilder:
         return Tick(stamp=raw.stamp, sync=raw.sync, dets3d=dets3d, cameras=views, token=token)
 
     def _world_detections(self, payload: Any, pose: np.ndarray | None, pose_ok: bool) -> Detections3D | None:
-        frame = _norm(payload.frame_id)
+        frame = norm_frame(payload.frame_id)
         if frame == self.world_frame:
             return payload.dets
         if frame != self.ego_frame:
@@ -225,7 +226,7 @@ class TickBuilder:
         model = self.cameras.get(name)
         if model is None:
             return self._skip("no_camera_info", name)
-        frame = _norm(getattr(payload, "frame_id", ""))
+        frame = norm_frame(getattr(payload, "frame_id", ""))
         if model.frame_id and frame and frame != model.frame_id:
             return self._skip("camera_frame_mismatch", name)
         if not pose_ok:
@@ -243,5 +244,6 @@ class TickBuilder:
         self._counts[key] = self._counts.get(key, 0) + 1
 
 
-def _norm(frame_id: str) -> str:
+def norm_frame(frame_id: str) -> str:
+    """A frame id without its leading slashes ("/map" and "map" name one frame)."""
     return str(frame_id).lstrip("/")

@@ -10,12 +10,9 @@ See docs/node.md.
 """
 from __future__ import annotations
 
-import os
+from fusion_poly_ros.threads import single_thread_env
 
-# The core batches many tiny matrix products; multi-threaded OpenBLAS makes them ~100x slower (threads spin
-# and contend, most of all next to the DDS threads). Must be set before numpy loads; an explicit setting wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+single_thread_env()     # one BLAS thread (an explicit setting wins); must run before numpy loads
 
 import sys  # noqa: E402  (imports after the environment set-up above)
 import time  # noqa: E402

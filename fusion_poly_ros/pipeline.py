@@ -22,7 +22,7 @@ import numpy as np
 from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CAMERAS, Detections2D, Detections3D, Tick, Tracks
-from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder
+from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder, norm_frame
 from fusion_poly_ros.node_diagnostics import flatten_counts
 from fusion_poly_ros.paths import config_path
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer
@@ -97,10 +97,6 @@ def _newest_wall(raw: RawTick) -> float:
     return max(walls)
 
 
-def _norm(frame_id: str) -> str:
-    return str(frame_id).lstrip("/")
-
-
 class Pipeline:
     """Buffer, pose wait, camera registry, tick builder, tracker and the drop ledger (see module docstring).
 
@@ -146,7 +142,7 @@ class Pipeline:
 
     def extrinsics(self, cam: str, ext: Any) -> None:
         """Decoded extrinsics (msg_adapters Extrinsics): T_ego<-camera; dropped unless its parent is the ego."""
-        if _norm(ext.parent_frame) != _norm(self.settings.ego_frame):
+        if norm_frame(ext.parent_frame) != norm_frame(self.settings.ego_frame):
             return self.drop(f"extrinsics.{cam}.wrong_parent",
                              f"extrinsics of {cam}: parent frame {ext.parent_frame!r}, "
                              f"expected the ego frame {self.settings.ego_frame!r}")
@@ -154,8 +150,8 @@ class Pipeline:
 
     def odometry(self, pose: Any, now: float, wall: float = 0.0) -> list[TrackedTick]:
         """A decoded ego pose (msg_adapters EgoPose, world <- ego); releases ticks that waited for it."""
-        world = _norm(self.settings.world_frame)
-        if pose.frame_id and _norm(pose.frame_id) != world:
+        world = norm_frame(self.settings.world_frame)
+        if pose.frame_id and norm_frame(pose.frame_id) != world:
             self.drop("odometry.wrong_frame", f"odometry in frame {pose.frame_id!r}, expected {world!r}")
             return []
         if not self.poses.add(pose.stamp, pose.matrix):
@@ -207,7 +203,7 @@ class Pipeline:
 
     def _pose_covers(self, raw: RawTick) -> bool:
         needed = [stamp for stamp, _ in raw.cameras.values()]
-        if raw.sync and _norm(raw.lidar.frame_id) == _norm(self.settings.ego_frame):
+        if raw.sync and norm_frame(raw.lidar.frame_id) == norm_frame(self.settings.ego_frame):
             needed.append(raw.stamp)
         return not needed or self._pose_newest >= max(needed)
 

@@ -6,11 +6,11 @@ from typing import Any
 
 import numpy as np
 
+from fusion_poly_ros.core.preprocess import drop_rows
 from fusion_poly_ros.core.types import Tracks
 
 from .backend import resolve_types
 from .classes import ClassMap, get_class_map
-from .detections import drop_rows
 from .pointcloud import INT32, UINT8, UINT32, Column, decode_table, encode_table, float_column
 from .transforms import quat_to_yaw, yaw_to_quat
 

@@ -1,14 +1,13 @@
-"""Small vectorised rigid-transform helpers (numpy only): yaw <-> quaternion, pose <-> 4x4 matrix."""
+"""Small vectorised rigid-transform helpers (numpy only): yaw <-> quaternion, pose <-> 4x4 matrix.
+
+The one quaternion -> matrix of the package (nuscenes.geometry wraps it for w-first quaternions); angles are
+wrapped by fusion_poly_ros.core.kalman.wrap_angle, to [-pi, pi).
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from .errors import DecodeError
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
 
 
 def yaw_to_quat(yaw: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from fusion_poly_ros.core.types import CLASSES, Detections2D, Detections3D, Trac
 
 from .backend import RosbagsTypes, from_time, make_header, resolve_types
 from .classes import ClassMap, get_class_map
-from .detections import Decoded2D, Decoded3D, finish_2d, finish_3d
+from .decoded import Decoded2D, Decoded3D, finish_2d, finish_3d
 from .errors import DecodeError
 from .transforms import quat_to_yaw, yaw_to_quat
 

@@ -19,7 +19,7 @@ from msg_adapters import (encode_camera_info, encode_detections2d, encode_detect
 from fusion_poly_ros.bags import layout
 from fusion_poly_ros.bags.bagio import BagMessage, rosbags_types, write_rosbag2
 from fusion_poly_ros.bags.convert import world_to_ego
-from fusion_poly_ros.bench_scenes import IMAGE_SIZE, load_rig
+from fusion_poly_ros.bench.scenes import IMAGE_SIZE, load_rig
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D
 

@@ -8,8 +8,8 @@ from rosbags.interfaces import QosDurability
 from bags_data import dataset
 from msg_adapters import decode_camera_info, decode_detections2d, decode_detections3d, decode_extrinsics
 from msg_adapters import decode_odometry
-from msg_adapters.transforms import wrap_angle
 
+from fusion_poly_ros.core.kalman import wrap_angle
 from fusion_poly_ros.bags import layout
 from fusion_poly_ros.bags.bagio import find_bags, read_messages, topic_qos
 from fusion_poly_ros.bags.convert import convert, world_to_ego

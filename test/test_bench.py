@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fusion_poly_ros import bench, bench_env, cli
-from fusion_poly_ros.bench_scenes import SCENARIOS, Scene, load_rig
+from fusion_poly_ros import cli
+from fusion_poly_ros.bench import core as bench
+from fusion_poly_ros.bench.scenes import SCENARIOS, Scene, load_rig
 from fusion_poly_ros.core.types import CAMERAS
+from fusion_poly_ros.threads import THREAD_VARIABLES
 
 REPO = Path(__file__).resolve().parents[1]
 RIG_FILE = Path("/work/shared/data/nuscenes_camera_rig_sample.json")
@@ -22,7 +24,7 @@ STAGE_KEYS = set(bench.STAGES) | {"other"}
 @pytest.fixture(autouse=True)
 def _restore_thread_variables(monkeypatch):
     """The command sets OMP/OPENBLAS/MKL_NUM_THREADS in os.environ; undo that after each test."""
-    for name in bench_env.THREAD_VARIABLES:
+    for name in THREAD_VARIABLES:
         monkeypatch.delenv(name, raising=False)
 
 
@@ -46,14 +48,14 @@ def _check_report(r: dict, sync: int, async_: int) -> None:
     assert sum(row["share"] for row in r["stages_ms"].values()) == pytest.approx(1.0)
     assert r["peak_rss_mb"] > 10
     env = r["environment"]
-    assert env["threads"]["variables"] == {k: "1" for k in bench_env.THREAD_VARIABLES}
+    assert env["threads"]["variables"] == {k: "1" for k in THREAD_VARIABLES}
     assert env["numpy"] == np.__version__
 
 
 def test_cli_json_line_nuscenes_pinned_single_threaded():
     """The real command in a fresh process: pinned, variables set before numpy, one JSON line on stdout."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    for name in bench_env.THREAD_VARIABLES:
+    for name in THREAD_VARIABLES:
         env.pop(name, None)
     proc = subprocess.run([sys.executable, "-m", "fusion_poly_ros.cli", "bench", "--ticks", "4", "--warmup", "2",
                            "--json"], capture_output=True, text=True, env=env, timeout=120, check=True)
@@ -111,8 +113,8 @@ def test_bad_options_are_user_errors(capsys):
     assert "cannot read config" in capsys.readouterr().err
 
 
-def test_node_flag_dispatches_to_bench_node(monkeypatch):
-    node = pytest.importorskip("fusion_poly_ros.bench_node")
+def test_node_flag_dispatches_to_the_node_bench(monkeypatch):
+    node = pytest.importorskip("fusion_poly_ros.bench.node")
     seen = []
     monkeypatch.setattr(node, "run", lambda args: seen.append(args) or 0)
     assert cli.main(["bench", "--node", "--no-pin"]) == 0

@@ -11,9 +11,10 @@ pytest.importorskip("rclpy")
 from msg_adapters import encode_tracks, get_msg_types  # noqa: E402
 from msg_adapters import topics as node_topics  # noqa: E402
 
-from fusion_poly_ros import bench_node  # noqa: E402
+from fusion_poly_ros.bench import node as node_bench  # noqa: E402
+from fusion_poly_ros.commands.bench import add_arguments  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
-from fusion_poly_ros.node_bench import Outgoing, _stamp_and_width, keeps_up, latency_slope, releases  # noqa: E402
+from fusion_poly_ros.bench.node import Outgoing, _stamp_and_width, keeps_up, latency_slope, releases  # noqa: E402
 from fusion_poly_ros.sync import LIDAR  # noqa: E402
 
 CAM = "CAM_FRONT"
@@ -75,9 +76,9 @@ def test_a_rate_is_sustained_without_lost_ticks_growth_or_backlog():
 
 def test_options_are_prefixed_and_validated():
     parser = argparse.ArgumentParser()
-    bench_node.add_arguments(parser)
+    add_arguments(parser)
     args = parser.parse_args(["--node", "--node-rates", "1,x"])
     assert args.node and args.node_seconds == 6.0
     from fusion_poly_ros.errors import UserError
     with pytest.raises(UserError, match="--node-rates"):
-        bench_node.run(args)
+        node_bench.run(args)

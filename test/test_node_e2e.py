@@ -33,10 +33,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 import node_bag  # noqa: E402
 from msg_adapters.markers import ADD, DELETE, DELETEALL, NAMESPACES, marker_ids  # noqa: E402
 from msg_adapters.tracks import decode_tracks  # noqa: E402
-from msg_adapters.transforms import wrap_angle  # noqa: E402
 
 from fusion_poly_ros.bags.replay import ReplaySettings, replay_bags  # noqa: E402
 from fusion_poly_ros.core.config import default_config  # noqa: E402
+from fusion_poly_ros.core.kalman import wrap_angle  # noqa: E402
 from fusion_poly_ros.node import FusionPolyNode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

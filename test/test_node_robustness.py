@@ -27,7 +27,7 @@ from msg_adapters.markers import DELETEALL  # noqa: E402
 from msg_adapters.pointcloud import FLOAT32, encode_table  # noqa: E402
 from msg_adapters.tracks import decode_tracks  # noqa: E402
 
-from fusion_poly_ros.bench_scenes import load_rig  # noqa: E402
+from fusion_poly_ros.bench.scenes import load_rig  # noqa: E402
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D  # noqa: E402
 from fusion_poly_ros.node import FusionPolyNode  # noqa: E402
 

@@ -6,7 +6,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 import node_bag
 from msg_adapters import (decode_camera_info, decode_detections2d, decode_detections3d, decode_extrinsics,
@@ -20,6 +19,7 @@ from fusion_poly_ros.bags.replay import ReplaySettings, replay_bag
 from fusion_poly_ros.core.config import ConfigError, default_config, default_config_path
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections3D
 from fusion_poly_ros.pipeline import Pipeline, PipelineSettings, load_tracker_config
+from fusion_poly_ros.threads import single_blas
 
 SETTINGS = PipelineSettings(cameras=node_bag.CAMERAS, max_latency=60.0)
 ODOMETRY_DELAY = 0.15          # > pose_max_extrapolation: without the pose wait these ticks would have no pose
@@ -70,7 +70,7 @@ def deliver_like_a_node(bag) -> list:
 
 def test_node_like_delivery_gives_exactly_the_ticks_of_replay(bag):
     expected = replay_bag(bag, default_config(), ReplaySettings(SETTINGS, keep_ticks=True)).ticks
-    with threadpool_limits(limits=1, user_api="blas"):          # as in replay: BLAS threads change rounding
+    with single_blas():                    # as in replay: the BLAS thread count changes rounding
         got = deliver_like_a_node(bag)
     assert len(expected) == 36 and len(got) == len(expected)
     for (stamp, sync, tracks), t in zip(expected, got):

@@ -4,6 +4,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from msg_adapters.decoded import finish_3d
+
 from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.core.preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D
@@ -45,13 +47,14 @@ def test_validate_3d_drops_and_counts_each_reason():
     out = validate_3d(dets, drops)
     assert len(out) == 1
     np.testing.assert_array_equal(out.boxes[0], good)
-    assert drops == Counter({"3d_nonfinite": 1, "3d_bad_size": 2, "3d_unknown_class": 2, "3d_bad_score": 2})
+    assert drops == Counter({"3d_non_finite": 1, "3d_non_positive_size": 2, "3d_unknown_class": 2,
+                            "3d_score_out_of_range": 2})
     # NaN in velocity or score is non-finite as well; clean input comes back unchanged and uncounted
     vel[0, 1] = np.inf
     scores[0] = 0.5
     drops = Counter()
     out = validate_3d(Detections3D(np.stack([good, good]), vel[:2], [0.5, np.nan], [CAR, CAR]), drops)
-    assert len(out) == 0 and drops == Counter({"3d_nonfinite": 2})
+    assert len(out) == 0 and drops == Counter({"3d_non_finite": 2})
     clean = _dets([good], [CAR])
     drops = Counter()
     assert validate_3d(clean, drops) is clean and not drops
@@ -65,7 +68,23 @@ def test_validate_2d_drops_and_counts_each_reason():
     drops = Counter()
     out = validate_2d(Detections2D(boxes, scores, labels), drops)
     assert len(out) == 1 and out.boxes[0].tolist() == [0, 0, 10, 10]
-    assert drops == Counter({"2d_nonfinite": 2, "2d_empty_box": 2, "2d_bad_score": 1, "2d_unknown_class": 1})
+    assert drops == Counter({"2d_non_finite": 2, "2d_empty_box": 2, "2d_score_out_of_range": 1,
+                            "2d_unknown_class": 1})
+
+
+def test_the_decoders_drop_the_same_rows_under_the_same_reasons_as_the_core():
+    good = _box(0, 10)
+    rows = np.stack([good] * 5)
+    rows[1, 5] = np.inf
+    rows[2, 3] = -1.0
+    labels = np.array([CAR, CAR, CAR, -1, -1])
+    scores = np.array([0.5, 0.5, 2.0, 0.5, 2.0])      # rows 2 and 4 fail two checks: the first one counts
+    drops = Counter()
+    kept = validate_3d(Detections3D(rows, np.zeros((5, 2)), scores, labels), drops)
+    decoded = finish_3d(rows, np.zeros((5, 2)), scores, labels, 1.0, "map")
+    assert decoded.dropped == {"non_finite": 1, "non_positive_size": 1, "unknown_class": 2}
+    assert drops == Counter({f"3d_{k}": v for k, v in decoded.dropped.items()})
+    np.testing.assert_array_equal(decoded.dets.boxes, kept.boxes)
 
 
 # ------------------------------------------------------------------ fusion

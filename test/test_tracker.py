@@ -173,7 +173,8 @@ def test_nan_and_negative_size_detections_are_cleaned_and_counted():
     trk = FusionPolyTracker(default_config())
     out = trk.step(tick)
     assert len(out) == 3 and np.isfinite(out.boxes).all()
-    assert trk.stats["3d_nonfinite"] == 1 and trk.stats["3d_bad_size"] == 1 and trk.stats["2d_nonfinite"] == 1
+    assert trk.stats["3d_non_finite"] == 1 and trk.stats["3d_non_positive_size"] == 1
+    assert trk.stats["2d_non_finite"] == 1
     assert trk.stats["gaam_refined"] == 3                          # the clean boxes were still fused
 
 

@@ -140,9 +140,9 @@ EOF
 cat > "$TOOLS/time_core.py" <<'EOF'
 """Record the ticks replay builds from the bags, then time FusionPolyTracker.step alone over them."""
 import json, sys, time
-from threadpoolctl import threadpool_limits
 import fusion_poly_ros.bags.replay as replay
 import fusion_poly_ros.pipeline as pipeline
+from fusion_poly_ros.threads import single_blas
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 
 
@@ -168,7 +168,7 @@ def main(bags: list, out: str, repeat: int) -> int:
         replay.replay_bag(bag, config)
         per_bag.append(list(Recorder.events))
     best = None
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_blas():
         for _ in range(repeat):
             acc = {True: [0, 0.0], False: [0, 0.0]}
             for events in per_bag:

@@ -10,8 +10,8 @@ import numpy as np
 
 from msg_adapters import (encode_camera_info, encode_detections2d, encode_detections3d, encode_extrinsics,
                           encode_odometry)
-from msg_adapters.transforms import wrap_angle
 
+from fusion_poly_ros.core.kalman import wrap_angle
 from fusion_poly_ros.core.types import CAMERAS, Detections3D
 from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes.formats import Frame2D, load_detections_2d, load_detections_3d

@@ -22,6 +22,7 @@ from fusion_poly_ros.node_diagnostics import flatten_counts
 from fusion_poly_ros.nuscenes.formats import tracking_records, write_submission
 from fusion_poly_ros.pipeline import (Pipeline, PipelineSettings, TrackedTick, decode_error_key,
                                       load_tracker_config)
+from fusion_poly_ros.threads import single_blas
 
 from . import layout
 from .bagio import BagMessage, ReadMessage, find_bags, read_messages, rosbags_types, write_mcap
@@ -166,8 +167,7 @@ def replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings 
     BLAS runs single-threaded here: its thread count changes float rounding, and results must not depend on
     whether the bag is replayed in this process or in a worker (it is also faster for the core's small arrays).
     """
-    from threadpoolctl import threadpool_limits
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_blas():
         return _replay_bag(bag, config, settings)
 
 

@@ -1,32 +1,22 @@
-"""`fusion-poly bench`: latency, per-stage time and memory of the tracking core on synthetic streams.
+"""`fusion-poly bench`: latency, per-stage time and memory of the tracking core on synthetic streams
+(fusion_poly_ros/bench/core.py), or with --node of the running node over DDS (fusion_poly_ros/bench/node.py).
 
-Extension point: if the module `fusion_poly_ros.bench_node` exists, its `add_arguments(parser)` appends its
-options (`--node` and `--node-*`; it shares --scenario, --seed, --config and --json) and `run(args)` hands over
-to `bench_node.run(args)` when `args.node` is set. That module must import nothing heavy at module level: this
-parser is built for every `fusion-poly` invocation, and numpy must load only after `bench_env.prepare()` has
-pinned the process and set BLAS single-threaded (its report is in `args.environment`).
+This parser is built for every `fusion-poly` invocation, and numpy must load only after `bench.env.prepare()`
+has pinned the process and set BLAS single-threaded (its report is in `args.environment`), so the benchmark
+modules are imported in `run` only.
 """
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import sys
-from types import ModuleType
 
-from fusion_poly_ros import bench_env
+from fusion_poly_ros.bench import env as bench_env
 from fusion_poly_ros.errors import UserError
 
 NAME = "bench"
 HELP = "Benchmark the tracking core on deterministic synthetic scenarios (one core, single-threaded BLAS)."
 SCENARIO_NAMES = ("nuscenes", "dense", "sparse")
-NODE_MODULE = "fusion_poly_ros.bench_node"
-
-
-def _node_module() -> ModuleType | None:
-    if importlib.util.find_spec(NODE_MODULE) is None:
-        return None
-    return importlib.import_module(NODE_MODULE)
+DEFAULT_RATES = "0.25,0.5,1,1.5,2,3"
 
 
 def _count(text: str) -> int:
@@ -37,7 +27,8 @@ def _count(text: str) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Core benchmark options, then those of `bench_node` if that module exists."""
+    """Core benchmark options, then `--node` and the `--node-*` options (which share --scenario, --seed,
+    --config and --json)."""
     parser.add_argument("--scenario", choices=SCENARIO_NAMES, default="nuscenes",
                         help="nuscenes: ~300 3D dets/sync, ~60 mixed, 6 x ~40 2D boxes; dense: 3x that; "
                              "sparse: highway, few fast objects (default: %(default)s)")
@@ -55,16 +46,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one CPU core")
     parser.add_argument("--cpu", type=_count, default=0, help="the core to pin to (default: %(default)s; "
                                                               "pick an idle one on a shared machine)")
-    node = _node_module()
-    if node is not None:
-        node.add_arguments(parser)
+    group = parser.add_argument_group("node benchmark")
+    group.add_argument("--node", action="store_true",
+                       help="benchmark the fusion_poly node over DDS (a subprocess fed at 20 Hz LiDAR + 12 Hz "
+                            "cameras times each rate factor) instead of the core")
+    group.add_argument("--node-rates", default=DEFAULT_RATES, metavar="F,F,..",
+                       help="rate factors to try in order; stops after the first not sustained "
+                            "(default: %(default)s)")
+    group.add_argument("--node-seconds", type=float, default=6.0, metavar="S",
+                       help="wall seconds per rate factor (default: %(default)s)")
+    group.add_argument("--node-no-gaam", action="store_true", help="run the node with GAAM switched off")
+    group.add_argument("--node-markers", action="store_true", help="also subscribe to ~/markers, as RViz would")
 
 
 def run(args: argparse.Namespace) -> int:
     args.environment = bench_env.prepare(pin=not args.no_pin, cpu=args.cpu)     # before numpy is imported
-    if getattr(args, "node", False):
-        return int(_node_module().run(args) or 0)
-    from fusion_poly_ros.bench import BenchOptions, format_report, run_benchmark, to_json
+    if args.node:
+        try:
+            from fusion_poly_ros.bench import node
+        except ImportError as exc:
+            raise UserError(f"bench --node needs rclpy and the ROS message packages: {exc}") from exc
+        return int(node.run(args) or 0)
+    from fusion_poly_ros.bench.core import BenchOptions, format_report, run_benchmark, to_json
     from fusion_poly_ros.core.config import ConfigError
 
     if args.ticks < 2:

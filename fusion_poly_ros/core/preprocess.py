@@ -25,35 +25,48 @@ class FusedDetections:
     pure2d: tuple[Detections2D, ...]   # per camera, unmatched 2D detections
 
 
+def invalid_rows_3d(boxes: np.ndarray, velocity: np.ndarray, score: np.ndarray,
+                    label: np.ndarray) -> dict[str, np.ndarray]:
+    """The failing rows per reason, in the order a row is attributed (the reasons of docs/node.md)."""
+    return {"non_finite": ~(np.isfinite(boxes).all(1) & np.isfinite(velocity).all(1) & np.isfinite(score)),
+            "non_positive_size": ~(boxes[:, 3:6] > 0).all(1),
+            "unknown_class": ~((label >= 0) & (label < len(CLASSES))),
+            "score_out_of_range": ~((score >= 0) & (score <= 1))}
+
+
+def invalid_rows_2d(boxes: np.ndarray, score: np.ndarray, label: np.ndarray) -> dict[str, np.ndarray]:
+    """The failing 2D rows per reason, in the order a row is attributed (the reasons of docs/node.md)."""
+    return {"non_finite": ~(np.isfinite(boxes).all(1) & np.isfinite(score)),
+            "empty_box": ~((boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])),
+            "unknown_class": ~((label >= 0) & (label < len(CLASSES))),
+            "score_out_of_range": ~((score >= 0) & (score <= 1))}
+
+
+def drop_rows(n: int, checks: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, int]]:
+    """Rows failing no check, and per reason the count of rows whose first failing check it is (dict order)."""
+    remaining = np.ones(n, dtype=bool)
+    dropped: dict[str, int] = {}
+    for reason, bad in checks.items():
+        hit = remaining & bad
+        count = int(np.count_nonzero(hit))
+        if count:
+            dropped[reason] = count
+            remaining &= ~hit
+    return remaining, dropped
+
+
 def validate_3d(dets: Detections3D, drops: Counter) -> Detections3D:
-    """Drop rows with non-finite values, non-positive sizes, scores outside [0, 1] or unknown classes."""
-    keep = _keep(drops, [
-        ("3d_nonfinite", np.isfinite(dets.boxes).all(1) & np.isfinite(dets.velocity).all(1) & np.isfinite(dets.score)),
-        ("3d_bad_size", (dets.boxes[:, 3:6] > 0).all(1)),
-        ("3d_bad_score", (dets.score >= 0) & (dets.score <= 1)),
-        ("3d_unknown_class", (dets.label >= 0) & (dets.label < len(CLASSES)))])
+    """Drop invalid rows (invalid_rows_3d), counted in `drops` as 3d_<reason>."""
+    keep, dropped = drop_rows(len(dets), invalid_rows_3d(dets.boxes, dets.velocity, dets.score, dets.label))
+    drops.update({f"3d_{reason}": n for reason, n in dropped.items()})
     return dets if keep.all() else dets.subset(keep)
 
 
 def validate_2d(dets: Detections2D, drops: Counter) -> Detections2D:
-    """Drop 2D rows with non-finite values, empty boxes, scores outside [0, 1] or unknown classes."""
-    keep = _keep(drops, [
-        ("2d_nonfinite", np.isfinite(dets.boxes).all(1) & np.isfinite(dets.score)),
-        ("2d_empty_box", (dets.boxes[:, 2] > dets.boxes[:, 0]) & (dets.boxes[:, 3] > dets.boxes[:, 1])),
-        ("2d_bad_score", (dets.score >= 0) & (dets.score <= 1)),
-        ("2d_unknown_class", (dets.label >= 0) & (dets.label < len(CLASSES)))])
+    """Drop invalid 2D rows (invalid_rows_2d), counted in `drops` as 2d_<reason>."""
+    keep, dropped = drop_rows(len(dets), invalid_rows_2d(dets.boxes, dets.score, dets.label))
+    drops.update({f"2d_{reason}": n for reason, n in dropped.items()})
     return dets if keep.all() else dets.subset(keep)
-
-
-def _keep(drops: Counter, checks: list[tuple[str, np.ndarray]]) -> np.ndarray:
-    """Rows passing every check; each dropped row is counted once, under the first check it fails."""
-    keep = np.ones(len(checks[0][1]), dtype=bool)
-    for reason, ok in checks:
-        n = int(np.count_nonzero(keep & ~ok))
-        if n:
-            drops[reason] += n
-        keep &= ok
-    return keep
 
 
 def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParams,

@@ -3,23 +3,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from msg_adapters.transforms import quat_to_matrix
+
 
 def quaternion_matrix(q) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of (..., 4) quaternions (normalised first)."""
+    """(..., 3, 3) rotation matrices of (..., 4) quaternions w, x, y, z (normalised first)."""
     q = np.asarray(q, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+    return quat_to_matrix(np.roll(q, -1, axis=-1))
 
 
 def yaw_quaternion(yaw) -> np.ndarray:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fusion_poly_ros.core.geometry import footprint
+from fusion_poly_ros.core.kalman import wrap_angle
 from fusion_poly_ros.core.types import CLASS_INDEX
 
 DT = 0.05
@@ -381,10 +382,10 @@ def visible_fraction(boxes: np.ndarray, origin: np.ndarray, sensor_height: float
     bearing = np.arctan2(rel[..., 1], rel[..., 0])
     centre = b[:, :2] - origin[:2]
     dist, mid = np.maximum(np.hypot(centre[:, 0], centre[:, 1]), 0.1), np.arctan2(centre[:, 1], centre[:, 0])
-    own = _wrap(bearing - mid[:, None])
+    own = wrap_angle(bearing - mid[:, None])
     fan = own.min(1)[:, None] + (own.max(1) - own.min(1))[:, None] * np.linspace(0.05, 0.95, rays)[None]
     ray = mid[:, None] + fan                                           # (N, R)
-    span = _wrap(bearing[None, None] - ray[:, :, None, None])          # (N, R, N, 4)
+    span = wrap_angle(bearing[None, None] - ray[:, :, None, None])          # (N, R, N, 4)
     lo, hi = span.min(-1), span.max(-1)
     covers = (lo < 0) & (hi > 0) & (hi - lo < np.pi)
     top = b[:, 2] + b[:, 5] / 2
@@ -394,5 +395,3 @@ def visible_fraction(boxes: np.ndarray, origin: np.ndarray, sensor_height: float
     return 1.0 - (covers * hidden[:, None, :]).max(-1).mean(1)
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.mod(a + np.pi, 2 * np.pi) - np.pi

@@ -14,35 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.projection import project_boxes
-from .core.types import CLASS_INDEX, CLASSES, CameraView, Detections2D, Detections3D, Tick
+from fusion_poly_ros.core.projection import project_boxes
+from fusion_poly_ros.core.types import CAMERAS, CLASS_INDEX, CLASSES, CameraView, Detections2D, Detections3D, Tick
+from fusion_poly_ros.nuscenes.geometry import quaternion_matrix
+from fusion_poly_ros.nuscenes.rig import CAMERA_RIG, IMAGE_HEIGHT, IMAGE_WIDTH
 
 SYNC_PERIOD = 0.5          # s, LiDAR keyframes
 LIDAR_SWEEP = 0.05         # s, one LiDAR revolution: cameras fire as the sweep passes them
 
-# The six cameras of one nuScenes sample (the data of /work/shared/data/nuscenes_camera_rig_sample.json):
-# name, intrinsics (fx = fy, cx, cy), camera->ego rotation quaternion (w, x, y, z) and translation (m).
-NUSCENES_RIG: tuple[tuple[str, tuple[float, float, float], tuple[float, ...], tuple[float, float, float]], ...] = (
-    ("CAM_FRONT", (1266.417203046554, 816.2670197447984, 491.50706579294757),
-     (0.4998015430569128, -0.5030316162024876, 0.4997798114386805, -0.49737083824542755),
-     (1.70079118954, 0.0159456324149, 1.51095763913)),
-    ("CAM_FRONT_RIGHT", (1260.8474446004698, 807.968244525554, 495.3344268742088),
-     (0.2060347966337182, -0.2026940577919598, 0.6824507824531167, -0.6713610884174485),
-     (1.5508477543, -0.493404796419, 1.49574800619)),
-    ("CAM_BACK_RIGHT", (1259.5137405846733, 807.2529053838625, 501.19579884916527),
-     (0.12280980120078765, -0.132400842670559, -0.7004305821388234, 0.690496031265798),
-     (1.0148780988, -0.480568219723, 1.56239545128)),
-    ("CAM_BACK", (809.2209905677063, 829.2196003259838, 481.77842384512485),
-     (0.5037872666382278, -0.49740249788611096, -0.4941850223835201, 0.5045496097725578),
-     (0.0283260309358, 0.00345136761476, 1.57910346144)),
-    ("CAM_BACK_LEFT", (1256.7414812095406, 792.1125740759628, 492.7757465151356),
-     (0.6924185592174665, -0.7031619420114925, -0.11648342771943819, 0.11203317912370753),
-     (1.03569100218, 0.484795032713, 1.59097014818)),
-    ("CAM_FRONT_LEFT", (1272.5979470598488, 826.6154927353808, 479.75165386361925),
-     (0.6757265034669446, -0.6736266522251881, 0.21214015046209478, -0.21122827103904068),
-     (1.52387798135, 0.494631336551, 1.50932822144)),
-)
-IMAGE_SIZE = (1600, 900)
+IMAGE_SIZE = (IMAGE_WIDTH, IMAGE_HEIGHT)
 
 # Per class: mean size (w, l, h), speed range of moving ones (m/s), share of parked / standing ones.
 _SIZE = {"bicycle": (0.6, 1.7, 1.3), "bus": (2.9, 11.0, 3.5), "car": (1.95, 4.6, 1.75),
@@ -98,16 +78,6 @@ SCENARIOS["dense"] = replace(SCENARIOS["nuscenes"], name="dense", objects=3 * 90
                              false_2d=3 * 26)
 
 
-def quat_to_matrix(q) -> np.ndarray:
-    """3x3 rotation of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 @dataclass(frozen=True)
 class RigCamera:
     name: str
@@ -117,19 +87,20 @@ class RigCamera:
 
 
 def load_rig(path: str | Path | None = None) -> tuple[RigCamera, ...]:
-    """The six cameras in CAMERAS order: the built-in nuScenes rig, or one read from a rig JSON file."""
+    """The six cameras in CAMERAS order: the synthetic dataset's nuScenes rig (nuscenes/rig.py), or one read
+    from a rig JSON file."""
     if path is None:
-        entries = [(n, np.array([[f, 0, cx], [0, f, cy], [0, 0, 1]]), q, t) for n, (f, cx, cy), q, t in NUSCENES_RIG]
+        entries = [(n, CAMERA_RIG[n].intrinsic, CAMERA_RIG[n].rotation, CAMERA_RIG[n].translation) for n in CAMERAS]
     else:
         images = json.loads(Path(path).read_text())["images"]
         entries = [(im["file_name"].split("/")[1], np.array(im["cam_intrinsic"], dtype=np.float64),
                     im["cam2ego_rotation"], im["cam2ego_translation"]) for im in images]
-        order = {cam[0]: i for i, cam in enumerate(NUSCENES_RIG)}
+        order = {name: i for i, name in enumerate(CAMERAS)}
         entries.sort(key=lambda e: order[e[0]])
     out = []
     for name, K, q, t in entries:
         T = np.eye(4)
-        T[:3, :3], T[:3, 3] = quat_to_matrix(q), t
+        T[:3, :3], T[:3, 3] = quaternion_matrix(q), t
         azimuth = np.arctan2(T[1, 2], T[0, 2]) % (2 * np.pi)      # optical axis in the ego frame
         out.append(RigCamera(name, K, T, LIDAR_SWEEP * (azimuth / (2 * np.pi) - 0.5)))
     return tuple(out)

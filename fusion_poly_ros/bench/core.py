@@ -1,8 +1,8 @@
 """Core tracker benchmark: per-tick latency, per-stage breakdown and memory over a synthetic stream.
 
-`run_benchmark` drives `FusionPolyTracker.step` with a `bench_scenes.Scene` stream: `warmup` ticks untimed,
+`run_benchmark` drives `FusionPolyTracker.step` with a `bench.scenes.Scene` stream: `warmup` ticks untimed,
 then `ticks` timed ticks (only `step` is timed, not the generation), then optionally `long_ticks` more with
-the resident set size sampled every `RSS_EVERY` ticks. Call `bench_env.prepare()` first (before numpy loads).
+the resident set size sampled every `RSS_EVERY` ticks. Call `bench.env.prepare()` first (before numpy loads).
 """
 from __future__ import annotations
 
@@ -21,10 +21,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import __version__, bench_env
-from .bench_scenes import SCENARIOS, Scene
-from .core.config import TrackerConfig, default_config, load_config
-from .core.tracker import FusionPolyTracker
+from fusion_poly_ros import __version__
+from fusion_poly_ros.core.config import TrackerConfig, default_config, load_config
+from fusion_poly_ros.core.tracker import FusionPolyTracker
+
+from . import env as bench_env
+from .scenes import SCENARIOS, Scene
 
 # tracker.timings keys; "fusion" is the 3D-to-2D projection plus the fusion matching.
 STAGES = ("fusion", "nms", "gaam", "stage1", "stage2", "stage3", "update", "async", "predict", "lifecycle")

@@ -1,6 +1,6 @@
-"""The node benchmark behind `fusion-poly bench --node` (options and entry point: bench_node.py).
+"""The node benchmark behind `fusion-poly bench --node` (its options are in commands/bench.py).
 
-A nuScenes-density stream (bench_scenes "nuscenes": ~300 3D detections per LiDAR message, six cameras with ~40
+A nuScenes-density stream (bench.scenes "nuscenes": ~300 3D detections per LiDAR message, six cameras with ~40
 2D boxes each, ~150 live tracks) is generated once: 3D detections (ego frame) at 20 Hz, every camera at 12 Hz
 (each with its own exposure offset), odometry at 100 Hz, each message sent at its own stamp (zero detector
 latency). For each rate factor f the stream is published (pre-serialised bytes) at f x real time into a fresh
@@ -26,6 +26,7 @@ import signal
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -47,11 +48,13 @@ from msg_adapters import (encode_camera_info, encode_detections2d, encode_detect
 from msg_adapters import topics as node_topics
 
 from fusion_poly_ros.bags.convert import world_to_ego
-from fusion_poly_ros.bench_scenes import IMAGE_SIZE, SCENARIOS, Scene
 from fusion_poly_ros.node_settings import PARAMETERS
 from fusion_poly_ros.pipeline import load_tracker_config
 from fusion_poly_ros.sync import LIDAR, TimestampBuffer
+from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.tools.common import ros_session
+
+from .scenes import IMAGE_SIZE, SCENARIOS, Scene
 
 WORLD, EGO = "map", "base_link"
 T0 = 1000.0                     # stamp of the first message (s)
@@ -363,6 +366,18 @@ def node_config(path: str, no_gaam: bool, tmp: Path) -> str:
     out.write_text(yaml.safe_dump(raw))
     return str(out)
 
+
+
+def run(args: argparse.Namespace) -> int:
+    """`fusion-poly bench --node`: check the options, then benchmark the node at each rate factor."""
+    try:
+        factors = [float(f) for f in args.node_rates.split(",")]
+    except ValueError as exc:
+        raise UserError(f"--node-rates: expected comma-separated numbers, got {args.node_rates!r}") from exc
+    if not factors or min(factors) <= 0 or args.node_seconds <= 0:
+        raise UserError("--node-rates and --node-seconds must be positive")
+    with tempfile.TemporaryDirectory(prefix="fusion_poly_bench_") as tmp:
+        return run_levels(args, factors, node_config(args.config or "", args.node_no_gaam, Path(tmp)))
 
 
 def run_levels(args: argparse.Namespace, factors: list[float], config: str) -> int:

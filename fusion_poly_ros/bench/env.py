@@ -7,26 +7,15 @@ running pools instead. This module imports nothing heavy.
 from __future__ import annotations
 
 import os
-import sys
 
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+from fusion_poly_ros.threads import THREAD_VARIABLES, cap_loaded_pools, single_thread_env
 
 
 def limit_threads() -> dict:
-    """Ask every numeric library for one thread; returns how that was done (for the report)."""
-    numpy_loaded = "numpy" in sys.modules
-    for name in THREAD_VARIABLES:
-        os.environ[name] = "1"
-    capped = False
-    if numpy_loaded:
-        try:
-            from threadpoolctl import threadpool_limits
-        except ImportError:
-            pass
-        else:
-            threadpool_limits(limits=1)
-            capped = True
-    return {"variables": {name: "1" for name in THREAD_VARIABLES}, "set_before_numpy": not numpy_loaded,
+    """Ask every numeric library for one thread (fusion_poly_ros.threads); returns how that was done."""
+    before_numpy = single_thread_env(force=True)
+    capped = False if before_numpy else cap_loaded_pools()
+    return {"variables": {name: "1" for name in THREAD_VARIABLES}, "set_before_numpy": before_numpy,
             "threadpoolctl_capped": capped}
 
 

@@ -19,9 +19,10 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from fusion_poly_ros.core.kalman import wrap_angle
 from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, Tick
 from fusion_poly_ros.sync import RawTick
-from msg_adapters.transforms import invert, wrap_angle
+from msg_adapters.transforms import invert
 
 # per-message row caps (bounded work per tick): 2x the nuScenes detection challenge's 500 boxes per sample,
 # and 7x the ~40 boxes of a nuScenes-density camera image
@@ -145,7 +146,7 @@ class CameraRegistry:
     def set_intrinsics(self, name: str, K: np.ndarray, width: int, height: int, frame_id: str = "") -> None:
         """Store K (3x3), image size and the camera's frame id."""
         self._intrinsics[name] = (np.asarray(K, dtype=np.float64).reshape(3, 3), int(width), int(height),
-                                  _norm(frame_id))
+                                  norm_frame(frame_id))
 
     def set_extrinsics(self, name: str, cam_to_ego: np.ndarray) -> None:
         """Store T_ego<-cam (4x4)."""
@@ -184,7 +185,7 @@ class TickBuilder:
         if min(max_rows_3d, max_rows_2d) < 1:
             raise ValueError(f"max_rows_3d and max_rows_2d must be >= 1, got {max_rows_3d}, {max_rows_2d}")
         self.poses, self.cameras = poses, cameras
-        self.world_frame, self.ego_frame = _norm(world_frame), _norm(ego_frame)
+        self.world_frame, self.ego_frame = norm_frame(world_frame), norm_frame(ego_frame)
         self.max_rows_3d, self.max_rows_2d = int(max_rows_3d), int(max_rows_2d)
         self._counts: dict[str, int] = {}
         self._per_camera: dict[str, dict[str, int]] = {
@@ -203,7 +204,7 @@ class TickBuilder:
         """The core Tick for `raw`, or None (counted)."""
         names = list(raw.cameras)
         stamps = [raw.cameras[n][0] for n in names]
-        needs_ego_pose = raw.sync and _norm(raw.lidar.frame_id) == self.ego_frame
+        needs_ego_pose = raw.sync and norm_frame(raw.lidar.frame_id) == self.ego_frame
         poses, ok = self.poses.at_many(stamps + ([raw.stamp] if needs_ego_pose else []))
         dets3d = Detections3D.empty()
         if raw.sync:
@@ -220,7 +221,7 @@ class TickBuilder:
         return Tick(stamp=raw.stamp, sync=raw.sync, dets3d=dets3d, cameras=views, token=token)
 
     def _world_detections(self, payload: Any, pose: np.ndarray | None, pose_ok: bool) -> Detections3D | None:
-        frame = _norm(payload.frame_id)
+        frame = norm_frame(payload.frame_id)
         if frame not in (self.world_frame, self.ego_frame):
             self._count("unknown_frame")
             return None
@@ -235,7 +236,7 @@ class TickBuilder:
         model = self.cameras.get(name)
         if model is None:
             return self._skip("no_camera_info", name)
-        frame = _norm(getattr(payload, "frame_id", ""))
+        frame = norm_frame(getattr(payload, "frame_id", ""))
         if model.frame_id and frame and frame != model.frame_id:
             return self._skip("camera_frame_mismatch", name)
         if not pose_ok:
@@ -265,5 +266,6 @@ def top_k(dets: Detections3D | Detections2D, k: int) -> tuple[Detections3D | Det
     return dets.subset(keep), n - k
 
 
-def _norm(frame_id: str) -> str:
+def norm_frame(frame_id: str) -> str:
+    """A frame id without its leading slashes ("/map" and "map" name one frame)."""
     return str(frame_id).lstrip("/")

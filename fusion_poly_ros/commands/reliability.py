@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _bounded_work(rows: int) -> int:
-    from fusion_poly_ros import bench_env
+    from fusion_poly_ros.bench import env as bench_env
     bench_env.prepare()
     from fusion_poly_ros.reliability import bounded_work
     for label, unbounded in (("with the caps", False), ("without (before)", True)):

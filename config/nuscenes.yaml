@@ -12,6 +12,7 @@ switches:                  # the paper's ablation, Exp0..Exp7
 
 timing:
   q_reference_dt: 0.5      # Q is defined per 0.5 s keyframe step; with real dt it is scaled by dt / 0.5
+  async_reference_dt: 0.25  # s; score decay, async evidence and the online average count time in these units
   max_dt: 2.0              # s; a longer gap is predicted with max_dt (counted)
   compat_dt_async: 0.25    # official fixed dt with async ticks tracked (high mode)
   compat_dt_sync: 0.5      # official fixed dt at 2 Hz (low mode)
@@ -33,8 +34,10 @@ association:
   camera_time_shift: true  # stage 3 / async: move predicted tracks to each camera's own stamp (off in compat)
 
 fate:
-  gamma: 1.0e+12           # gamma in R = gamma^n C for camera-only motion updates (n = 1 async, n = 0 sync stage 3)
-  camera_center_std_px: 10.0  # C of the 2D-centre observation, in pixels (std)
+  camera_motion_update: false  # async 2D matches update position and velocity in the image plane (official: none)
+  gamma: 1.0               # gamma in R = gamma C of that update (the official gamma is 1e12: no effect)
+  camera_pixel_std: 1.5    # C: per-bound std = camera_pixel_std + camera_rel_std[class] * box extent, in px
+  camera_gate_probability: 0.99  # chi-square gate of the image-plane update (Mahalanobis distance of the bounds)
   punish_num: 1            # report predicted boxes for at most this many missed sync ticks
 
 baseline:                  # used when switches.fate is false: count-based lifecycle as in Poly-MOT
@@ -62,6 +65,7 @@ classes:
     max_age: 100           # missed sync ticks
     min_hit: 1
     score_decay: 0.24      # baseline (fate off): score -= score_decay per missed tick
+    camera_rel_std: 0.07    # image-plane update: bound std per px of box extent (2D noise + track size error)
   bus:
     motion_model: CTRV
     sf_thre_3d: 0.25
@@ -82,6 +86,7 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.24
+    camera_rel_std: 0.05
   car:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -102,6 +107,7 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.26
+    camera_rel_std: 0.045
   motorcycle:
     motion_model: BICYCLE
     sf_thre_3d: 0.3
@@ -122,6 +128,7 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.28
+    camera_rel_std: 0.06
   pedestrian:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -142,6 +149,7 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.18
+    camera_rel_std: 0.07
   trailer:
     motion_model: CV
     sf_thre_3d: 0.0
@@ -162,6 +170,7 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.22
+    camera_rel_std: 0.06
   truck:
     motion_model: CTRV
     sf_thre_3d: 0.3
@@ -182,3 +191,4 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.28
+    camera_rel_std: 0.05

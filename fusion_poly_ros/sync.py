@@ -4,9 +4,12 @@ ticks in strictly increasing stamp order (pure Python, no ROS).
 Tick kinds
 - sync: one LiDAR message at stamp t plus, per camera, its message closest to t within `sync_tolerance`
   (ties: the earlier one). Other messages of that camera inside the window are dropped ("superseded").
-- async: camera messages that belong to no sync tick, grouped when they lie within `async_window` of the
+- async: camera messages that belong to no sync tick, grouped when they lie within the async window of the
   group's earliest message, at most one per camera (a second message of a camera starts the next group), never
-  reaching into the +-tolerance window of a pending LiDAR message. The tick stamp is the group's LATEST camera
+  reaching into the +-tolerance window of a pending LiDAR message. The window is `async_cycle_fraction` of the
+  camera period (the median of each camera's last stamp intervals, the fastest camera's), at least
+  `async_window`: one cycle of all cameras makes one tick even when their trigger offsets spread wider than a
+  fixed window, at any camera rate. The tick stamp is the group's LATEST camera
   stamp; every camera keeps its own stamp in `RawTick.cameras`. With `use_async=False` such groups are still
   formed (so they cannot block sync ticks) but dropped and counted as "async_disabled".
 
@@ -37,6 +40,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 LIDAR = "lidar"
+PERIOD_MEMORY = 9          # stamp intervals per camera behind its period estimate (their median)
 
 
 @dataclass(frozen=True)
@@ -84,12 +88,15 @@ class TimestampBuffer:
 
     def __init__(self, cameras: Sequence[str], sync_tolerance: float = 0.05, async_window: float = 0.06,
                  max_latency: float = 0.3, use_async: bool = True, reset_jump: float = 1.0,
-                 duplicate_memory: int = 512) -> None:
+                 duplicate_memory: int = 512, async_cycle_fraction: float = 0.9) -> None:
         cameras = tuple(cameras)
         if len(set(cameras)) != len(cameras) or LIDAR in cameras:
             raise ValueError(f"camera names must be unique and not {LIDAR!r}: {list(cameras)}")
         if min(sync_tolerance, async_window, max_latency, reset_jump) < 0:
             raise ValueError("sync_tolerance, async_window, max_latency and reset_jump must be >= 0")
+        if not 0 <= async_cycle_fraction < 1:
+            raise ValueError("async_cycle_fraction must be in [0, 1)")
+        self.async_cycle_fraction = float(async_cycle_fraction)
         self.cameras = cameras
         self.sync_tolerance, self.async_window = float(sync_tolerance), float(async_window)
         self.max_latency, self.use_async, self.reset_jump = float(max_latency), bool(use_async), float(reset_jump)
@@ -118,6 +125,8 @@ class TimestampBuffer:
             self._late[source] += 1
             return self._drop("late")
         self._remember(source, stamp)
+        if source != LIDAR and stamp > self._watermark[source] > -math.inf:
+            self._intervals[source].append(stamp - self._watermark[source])
         msg = _Msg(stamp, self._order[source], source, payload, stamp if arrival is None else float(arrival))
         queue = self._lidar if source == LIDAR else self._pending[source]
         bisect.insort(queue, msg, key=_Msg.key)
@@ -156,6 +165,7 @@ class TimestampBuffer:
         self._pending: dict[str, list[_Msg]] = {c: [] for c in self.cameras}
         self._watermark = {s: -math.inf for s in self._order}
         self._seen = {s: (deque(), set()) for s in self._order}
+        self._intervals = {c: deque(maxlen=PERIOD_MEMORY) for c in self.cameras}
         self._lidar_closed = -math.inf
         self._camera_closed = -math.inf
 
@@ -211,8 +221,13 @@ class TimestampBuffer:
             complete = complete and self._watermark[cam] >= t + reach
         return _Candidate(t, True, lidar, members, complete)
 
+    def async_window_now(self) -> float:
+        """The current async window: a fraction of the fastest camera's period, at least `async_window`."""
+        periods = [sorted(q)[len(q) // 2] for q in self._intervals.values() if q]
+        return max(self.async_window, self.async_cycle_fraction * min(periods)) if periods else self.async_window
+
     def _async_candidate(self, first: _Msg, limit: float) -> _Candidate:
-        bound = min(first.stamp + self.async_window, limit)
+        bound = min(first.stamp + self.async_window_now(), limit)
         members: dict[str, _Msg] = {}
         candidates = sorted((m for q in self._pending.values() for m in q if m.stamp <= bound and m.stamp < limit),
                             key=_Msg.key)

@@ -60,43 +60,50 @@ def test_lifecycle_deletion_rules():
 
 
 def test_score_sequence_through_the_tracker():
+    """Scores tick by tick; time counts in units of 0.25 s (e): a sync tick 0.5 s after the previous tick
+    decays sigma_sync sigma_async (the async share of the empty interval) and its record weighs 2."""
     trk = FusionPolyTracker(default_config())
     # birth from a mix detection: alpha s3D + (1 - alpha) s2D, reported as such outside compat mode
     s, kind = _only(trk.step(sync_tick(0.0, BOX, LABEL, scores=[0.8])))
     want = ALPHA * 0.8 + (1 - ALPHA) * S2D
     assert kind is UpdateKind.BIRTH and s == pytest.approx(want)
-    records = [want]
+    records, weights = [want], [1.0]
     # async tick: sigma_async prediction, Noisy-OR with beta s2D
     s, kind = _only(trk.step(async_tick(0.25, BOX, LABEL)))
     want = _or(SIGMA_ASYNC * want, BETA * S2D)
     assert kind is UpdateKind.CAMERA_ASYNC and s == pytest.approx(want)
     records.append(want)
-    # sync tick, LiDAR only: stage 2, Noisy-OR with alpha s3D
+    weights.append(1.0)
+    # sync tick 0.25 s later, LiDAR only: stage 2, Noisy-OR with alpha s3D
     s, kind = _only(trk.step(sync_tick(0.5, BOX, LABEL, scores=[0.6], cams=False)))
     want = _or(SIGMA_SYNC * want, ALPHA * 0.6)
     assert kind is UpdateKind.LIDAR and s == pytest.approx(want)
     records.append(want)
-    # sync tick, cameras only: stage 3, Noisy-OR with (1 - alpha) s2D
+    weights.append(1.0)
+    # sync tick 0.5 s later, cameras only: stage 3, Noisy-OR with (1 - alpha) s2D
     cams = sync_tick(1.0, BOX, LABEL).cameras
     s, kind = _only(trk.step(Tick(1.0, True, cameras=cams)))
-    want = _or(SIGMA_SYNC * want, (1 - ALPHA) * S2D)
+    want = _or(SIGMA_SYNC * SIGMA_ASYNC * want, (1 - ALPHA) * S2D)
     assert kind is UpdateKind.CAMERA_SYNC and s == pytest.approx(want)
     records.append(want)
+    weights.append(2.0)
     # sync tick with a mix detection: Noisy-OR with the fused score
     s, kind = _only(trk.step(sync_tick(1.5, BOX, LABEL, scores=[0.5])))
-    want = _or(SIGMA_SYNC * want, ALPHA * 0.5 + (1 - ALPHA) * S2D)
+    want = _or(SIGMA_SYNC * SIGMA_ASYNC * want, ALPHA * 0.5 + (1 - ALPHA) * S2D)
     assert kind is UpdateKind.MIX and s == pytest.approx(want)
     records.append(want)
-    # missed sync ticks: sigma_sync decay, reported once (punish_num 1), deleted when the online average of
+    weights.append(2.0)
+    # missed sync ticks: decay, reported once (punish_num 1), deleted when the time-weighted online average of
     # all records (async ones included) falls below theta_del
     t, misses = 1.5, 0
     while True:
         t += 0.5
         misses += 1
-        want *= SIGMA_SYNC
+        want *= SIGMA_SYNC * SIGMA_ASYNC
         records.append(want)
+        weights.append(2.0)
         out = trk.step(Tick(t, True))
-        alive = np.mean(records) >= THETA_DEL
+        alive = np.average(records, weights=weights) >= THETA_DEL
         if misses == 1:
             s, kind = _only(out)
             assert kind is UpdateKind.PREDICTED and s == pytest.approx(want)
@@ -105,8 +112,39 @@ def test_score_sequence_through_the_tracker():
         assert len(trk.tracks) == int(alive)
         if not alive:
             break
-    # sum of the 5 observed records 3.437 plus the geometric tail: the average of 58 records is 0.0692 < 0.07
-    assert misses == 53 and trk.stats["tracks_ended"] == 1
+    # weighted sum 4.49 of the observed records over weight 7, plus the geometric tail (0.76 in all), weight 2
+    # per missed tick: 5.25 / (7 + 2 m) < 0.07 first for m = 35
+    assert misses == 35 and trk.stats["tracks_ended"] == 1
+
+
+def test_rate_invariant_decay_and_evidence():
+    """Five async ticks standing for 1/5 mid frame each decay and observe like the one official mid frame; a
+    sync tick whose interval had no async tick decays for the missing mid frame too."""
+    life = Lifecycle(default_config())
+    lab = np.array([CAR])
+    s = np.array([0.6])
+    fast, obs = s, s
+    for _ in range(5):
+        fast = life.predict(fast, lab, sync=False, e=0.2)
+        obs = life.observe_2d(obs, np.array([S2D]), lab, sync=False, e=0.2)
+    assert fast[0] == pytest.approx(life.predict(s, lab, sync=False)[0]) == pytest.approx(SIGMA_ASYNC * 0.6)
+    assert 1 - obs[0] == pytest.approx((1 - s[0]) * (1 - BETA * S2D))
+    assert life.predict(fast, lab, sync=True, e=0.0)[0] == pytest.approx(SIGMA_SYNC * SIGMA_ASYNC * 0.6)
+    assert life.predict(s, lab, sync=True, e=1.0)[0] == pytest.approx(SIGMA_SYNC * SIGMA_ASYNC * 0.6)
+
+
+@pytest.mark.parametrize("rate_hz,e", [(4.0, 1.0), (6.0, 0.5), (12.0, 0.2)])
+def test_an_async_tick_stands_for_its_share_of_the_interval(rate_hz, e):
+    trk = FusionPolyTracker(default_config())
+    trk.step(sync_tick(0.0, BOX, LABEL))
+    stamps = np.arange(1, int(round(rate_hz / 2))) / rate_hz
+    for t in stamps:
+        trk.step(Tick(float(t), False))
+        assert trk._e == pytest.approx(e)
+    trk.step(Tick(0.5, True))
+    assert trk._e == pytest.approx(0.0, abs=1e-9)
+    trk.step(Tick(1.0, True))                                   # an interval without async ticks
+    assert trk._e == pytest.approx(1.0)
 
 
 def test_pure_3d_birth_and_compat_birth_score():
@@ -128,7 +166,7 @@ def test_async_ticks_do_not_count_as_misses():
     assert trk.tracks.miss.tolist() == [0]
     s, kind = _only(trk.step(Tick(0.5, True)))                   # first missed sync tick: still reported
     assert kind is UpdateKind.PREDICTED
-    assert s == pytest.approx(SIGMA_SYNC * SIGMA_ASYNC * (ALPHA * 0.8 + (1 - ALPHA) * S2D))
+    assert s == pytest.approx(SIGMA_SYNC * SIGMA_ASYNC * (ALPHA * 0.8 + (1 - ALPHA) * S2D))   # e = 1 each
 
 
 def _config_with(edit):

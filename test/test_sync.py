@@ -229,7 +229,7 @@ def test_constructor_validates_names():
                           st.booleans()), max_size=40))
 def test_every_accepted_message_is_accounted_for(events):
     """Random pushes/polls: stamps strictly increase between resets and no accepted message is lost."""
-    buf = TimestampBuffer(["A", "B"], max_latency=0.3)
+    buf = TimestampBuffer(["A", "B"], max_latency=0.3, async_cycle_fraction=0.0)    # the fixed 60 ms window
     ticks, accepted = [], 0
     for k, (src, stamp_cs, delay_cs, poll) in enumerate(events):
         arrival = k * 0.05
@@ -262,3 +262,35 @@ def test_repeat_at_a_members_stamp_keeps_tick_stamps_strictly_increasing():
     ticks = buf.flush()
     assert [t.stamp for t in ticks] == [2.80, 2.85]
     assert [sorted(t.cameras) for t in ticks] == [["B"], ["A", "B"]]
+
+
+def _cycles(rate_hz: float, offsets: dict[str, float], cycles: int, lidar_every: int):
+    """Camera images at `rate_hz` with per-camera trigger offsets, LiDAR at every `lidar_every`-th cycle."""
+    msgs = []
+    for k in range(cycles):
+        t = 10.0 + k / rate_hz
+        if k % lidar_every == 0:
+            msgs.append(("lidar", t, f"L{k}"))
+        msgs += [(cam, t + off, f"{cam}{k}") for cam, off in offsets.items()]
+    return sorted(msgs, key=lambda m: m[1])
+
+
+@pytest.mark.parametrize("rate_hz,lidar_every", [(4.0, 2), (12.0, 6)])
+def test_one_camera_cycle_makes_one_async_tick_when_offsets_spread_wider_than_the_fixed_window(rate_hz,
+                                                                                                lidar_every):
+    # six cameras triggered over 70 ms (nuScenes spreads them over ~60 ms): the fixed 60 ms window splits
+    # every cycle in two; the window derived from the camera period keeps each cycle whole
+    offsets = {f"C{i}": -0.045 + 0.014 * i for i in range(6)}
+    msgs = with_latency(_cycles(rate_hz, offsets, 48, lidar_every), lambda source: 0.01)
+    cycles_async = sum(1 for k in range(48) if k % lidar_every)
+    fixed = run(TimestampBuffer(list(offsets), max_latency=0.3, async_cycle_fraction=0.0), msgs)
+    derived_buf = TimestampBuffer(list(offsets), max_latency=0.3)
+    derived = run(derived_buf, msgs)
+    n_fixed = sum(1 for t in fixed if not t.sync)
+    async_ticks = [t for t in derived if not t.sync]
+    assert n_fixed > cycles_async
+    # the first cycle comes before any period is known; after it no cycle gives two async ticks
+    assert len(async_ticks) <= cycles_async + 1
+    stamps = [t.stamp for t in async_ticks]
+    assert all(b - a > 0.5 / rate_hz for a, b in zip(stamps[1:], stamps[2:]))
+    assert derived_buf.async_window_now() == pytest.approx(0.9 / rate_hz)

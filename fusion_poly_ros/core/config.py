@@ -15,19 +15,20 @@ from .types import CLASSES
 MOTION_MODELS = ("CV", "CA", "CTRV", "CTRA", "BICYCLE")
 SECTIONS: dict[str, dict[str, type]] = {
     "switches": {"use_async": bool, "facm": bool, "fate": bool, "gaam": bool},
-    "timing": {"q_reference_dt": float, "max_dt": float, "compat_dt_async": float, "compat_dt_sync": float},
+    "timing": {"q_reference_dt": float, "async_reference_dt": float, "max_dt": float, "compat_dt_async": float, "compat_dt_sync": float},
     "gaam": {"state": str, "integer_projection": bool, "max_nfev": int, "max_shift": float,
              "max_rel_size_change": float, "prior_sigma_position": float,
              "prior_sigma_size": float, "prior_sigma_yaw": float, "solver": str},
     "association": {"center_gate": float, "nms_gate": float, "camera_time_shift": bool},
-    "fate": {"gamma": float, "camera_center_std_px": float, "punish_num": int},
+    "fate": {"camera_motion_update": bool, "gamma": float, "camera_pixel_std": float,
+             "camera_gate_probability": float, "punish_num": int},
     "baseline": {"max_age": int, "min_hit": int},
 }
 CLASS_KEYS: dict[str, type] = {
     "motion_model": str, "sf_thre_3d": float, "nms_metric": str, "nms_thre": float, "nms_scale": float,
     "fusion_thre": float, "metric": str, "theta_fm": float, "theta_sm": float, "theta_tm": float,
     "theta_async": float, "sigma_sync": float, "sigma_async": float, "alpha": float, "beta": float,
-    "theta_del": float, "max_age": int, "min_hit": int, "score_decay": float,
+    "theta_del": float, "max_age": int, "min_hit": int, "score_decay": float, "camera_rel_std": float,
 }
 CHOICES = {
     ("gaam", "state"): ("xyz", "full"),

@@ -3,6 +3,12 @@
 Scores follow the paper: prediction s = sigma_tau s; sync observation s_fused = alpha s3D + (1 - alpha) s2D;
 async observation beta s2D; update by Noisy-OR 1 - (1 - s_pred)(1 - s_obs); deletion when the online
 average of the posterior scores falls below theta_del, or after max_age missed sync ticks.
+
+Rate invariance: each tick stands for e official mid frames (tracker._mid_frames): an async image for its
+share of a keyframe interval's camera-only time (1 in the official 4 Hz stream, 1/5 at 12 Hz), a sync tick for
+the share that no async tick covered (0 when they covered it). The prediction decays by sigma_async^e (times
+sigma_sync at sync ticks), an async observation is 1 - (1 - beta s2D)^e, and the online average weights a record
+by e (1 + e at sync ticks): the same scores per keyframe interval at any camera rate.
 """
 from __future__ import annotations
 
@@ -36,9 +42,13 @@ class Lifecycle:
     def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray) -> np.ndarray:
         return fused_score(s3d, s2d, self.alpha[label]) if self.on else s3d.copy()
 
-    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool) -> np.ndarray:
+    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool, e: float | None = None) -> np.ndarray:
+        """Prior scores; e: the official mid frames the tick stands for (see the module docstring; default 1 at
+        async ticks, 0 at sync ticks)."""
         if self.on:
-            return self.sigma[sync][label] * score
+            e = (0.0 if sync else 1.0) if e is None else e
+            decay = self.sigma[False][label] ** e
+            return (self.sigma[True][label] * decay if sync else decay) * score
         if not sync:
             return score.copy()
         return np.maximum(score - self.score_decay[label], 0.0)
@@ -49,18 +59,21 @@ class Lifecycle:
             return s3d.copy()
         return noisy_or(s_pred, fused_score(s3d, s2d, self.alpha[label]))
 
-    def observe_2d(self, s_pred, s2d, label, sync: bool) -> np.ndarray:
-        """Posterior score for a camera-only match: (1 - alpha) s2D at sync ticks, beta s2D at async ticks."""
+    def observe_2d(self, s_pred, s2d, label, sync: bool, e: float = 1.0) -> np.ndarray:
+        """Posterior score for a camera-only match: (1 - alpha) s2D at sync ticks, 1 - (1 - beta s2D)^e at async
+        ticks."""
         if not self.on:
             return s_pred.copy()
-        weight = (1.0 - self.alpha[label]) if sync else self.beta[label]
-        return noisy_or(s_pred, weight * s2d)
+        if sync:
+            return noisy_or(s_pred, (1.0 - self.alpha[label]) * s2d)
+        return noisy_or(s_pred, 1.0 - (1.0 - self.beta[label] * s2d) ** e)
 
     def dead(self, score_sum: np.ndarray, n_records: np.ndarray, miss: np.ndarray, hits: np.ndarray,
              label: np.ndarray) -> np.ndarray:
-        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average."""
+        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average;
+        n_records: the records' total weight."""
         dead = miss >= self.max_age[label]
         dead |= (hits < self.min_hit[label]) & (miss > 0)
         if self.on:
-            dead |= score_sum / np.maximum(n_records, 1) < self.theta_del[label]
+            dead |= score_sum / np.maximum(n_records, 1e-12) < self.theta_del[label]
         return dead

@@ -97,7 +97,7 @@ class _Problem:
         (all running rows and columns in one projection)."""
         if self.analytic:
             pix = (self.base + (self.KR @ x[..., None])[..., 0])[:, :, None] + self.corner_pix
-            box, valid, dbox = _clipped_bounds(pix, self.KR, self.bound_rows, self.size, running)
+            box, valid, dbox = clipped_bounds(pix, self.KR, self.bound_rows, self.size, running)
             iou, grad = _iou_and_gradient(box, self.targets, self.target_area)
             grad = np.where(valid[:, None], grad, 0.0)[:, None]
             return np.where(valid, 1.0 - iou, 2.0), -(grad @ dbox)[:, 0]
@@ -110,7 +110,7 @@ class _Problem:
         return r, J
 
 
-def _clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np.ndarray, exact: np.ndarray):
+def clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np.ndarray, exact: np.ndarray):
     """Image boxes of hull(corners) ∩ image for homogeneous corner pixels pix (m, 3, 8), valid as in
     `project_boxes` (every corner at positive depth, the hull meeting the image; invalid rows hold garbage),
     and the bounds' derivatives w.r.t. the box centre (m, 4, 3): a corner's pixel moves by
@@ -136,7 +136,7 @@ def _clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np
 
 
 def _cut_bounds(uv: np.ndarray, depth: np.ndarray, KR: np.ndarray, size: np.ndarray):
-    """`_clipped_bounds` for boxes crossing the image border, exactly as projection.clip_hull_bounds: each
+    """`clipped_bounds` for boxes crossing the image border, exactly as projection.clip_hull_bounds: each
     bound is the extreme of the clip's candidate vertices (`clip_candidates`) and moves as the corner it is,
     as the crossing of a box edge with an image edge (sliding along the box edge), or not (an image edge)."""
     m, s = len(uv), len(BOX_EDGES)

@@ -12,9 +12,9 @@ from .config import TrackerConfig
 from .facm import CameraMatches, match_2d, match_3d
 from .fate import Lifecycle
 from .gaam import GaamSettings, refine
+from .camera_update import CameraUpdateSettings, image_update
 from .kalman import kf_predict_cov, kf_update
 from .preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
-from .projection import camera_points
 from .types import CLASSES, CameraView, Detections3D, Tick, Tracks, UpdateKind
 
 DMAX = max(motion.STATE_DIM.values())
@@ -31,7 +31,7 @@ class TrackState:
     P: np.ndarray = field(default_factory=lambda: np.zeros((0, DMAX, DMAX)))
     score: np.ndarray = field(default_factory=lambda: np.zeros(0))
     score_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    n_records: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    n_records: np.ndarray = field(default_factory=lambda: np.zeros(0))      # total record weight
     hits: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     miss: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     age: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -65,6 +65,10 @@ class FusionPolyTracker:
         g = config.gaam
         self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
         self._noise = self._noise_tables()
+        f = config.fate
+        self._camera_noise = CameraUpdateSettings(np.sqrt(f["gamma"]) * f["camera_pixel_std"],
+                                                  np.sqrt(f["gamma"]) * self.params.camera_rel_std,
+                                                  f["camera_gate_probability"])
         self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
         self.reset()
 
@@ -73,6 +77,7 @@ class FusionPolyTracker:
         self.tracks = TrackState()
         self.next_id = 0
         self.last_stamp: float | None = None
+        self._async_share = 0.0                   # mid frames' worth of async ticks since the last sync tick
         self.last_output = Tracks.empty()
         self.stats: Counter = Counter()
         self.timings: dict[str, float] = defaultdict(float)
@@ -91,7 +96,9 @@ class FusionPolyTracker:
             return self.last_output
         self.stats["sync_ticks" if tick.sync else "async_ticks"] += 1
         cameras = self._clean_cameras(tick.cameras)
-        self._timed("predict", self._predict, tick)
+        dt = self._dt(tick)
+        self._e = self._mid_frames(tick.sync, dt)
+        self._timed("predict", self._predict, tick, dt)
         if tick.sync:
             self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
         else:
@@ -123,13 +130,26 @@ class FusionPolyTracker:
             dt = self.cfg.timing["max_dt"]
         return dt
 
-    def _predict(self, tick: Tick) -> None:
+    def _mid_frames(self, sync: bool, dt: float) -> float:
+        """How many official mid frames this tick stands for (fate.py): an async image dt after the previous
+        tick covers dt / (2 tau - dt) of a keyframe interval's camera-only time (1 at 4 Hz, 1/5 at 12 Hz; at most
+        1); a sync tick, the share of its interval that no async tick covered (0 without async ticks)."""
+        tau = self.cfg.timing["async_reference_dt"]
+        if not sync:
+            e = min(1.0, dt / max(2.0 * tau - dt, 1e-9))
+            self._async_share += e
+            return e
+        e = max(0.0, 1.0 - self._async_share) if self.cfg.switches["use_async"] and self.last_stamp is not None \
+            else 0.0
+        self._async_share = 0.0
+        return e
+
+    def _predict(self, tick: Tick, dt: float) -> None:
         tr = self.tracks
         tr.kind[:] = UpdateKind.PREDICTED
         tr.out_velocity[:] = np.nan
         if not len(tr):
             return
-        dt = self._dt(tick)
         grow_cov = tick.sync or not self.cfg.official_compat
         q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing["q_reference_dt"]
         for model, idx in self._model_groups():
@@ -139,7 +159,7 @@ class FusionPolyTracker:
             if grow_cov:
                 Q = self._noise[model][0][tr.label[idx]] * q_scale
                 tr.P[np.ix_(idx, range(d), range(d))] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
-        tr.score = self.life.predict(tr.score, tr.label, tick.sync)
+        tr.score = self.life.predict(tr.score, tr.label, tick.sync, self._e)
         tr.age += 1
         if tick.sync:
             tr.miss += 1
@@ -203,10 +223,10 @@ class FusionPolyTracker:
         s2d = m.best_score(len(idx))[local]
         rows = idx[local]
         tr = self.tracks
-        tr.score[rows] = self.life.observe_2d(tr.score[rows], s2d, tr.label[rows], sync)
+        tr.score[rows] = self.life.observe_2d(tr.score[rows], s2d, tr.label[rows], sync, self._e)
         self._record_hit(rows, UpdateKind.CAMERA_SYNC if sync else UpdateKind.CAMERA_ASYNC)
         if not sync:
-            self._camera_motion_update(rows, m, local, cameras, dets2d)
+            self._camera_motion_update(tick, rows, m, local, cameras, dets2d)
 
     # ----------------------------------------------------------------- updates
     def _update_3d(self, rows: np.ndarray, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
@@ -224,31 +244,28 @@ class FusionPolyTracker:
         tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows])
         self._record_hit(rows, kind)
 
-    def _camera_motion_update(self, rows, m: CameraMatches, local, cameras, dets2d) -> None:
-        """Async: the best camera's 2D box centre updates the position with R = gamma C (none if gamma is huge)."""
-        std = self.cfg.fate["camera_center_std_px"]
-        var = self.cfg.fate["gamma"] * std * std
-        if var >= 1e9:
+    def _camera_motion_update(self, tick: Tick, rows, m: CameraMatches, local, cameras, dets2d) -> None:
+        """Async: every matched camera's 2D box updates position and velocity in the image plane, R = gamma C
+        (camera_update.py); one camera after the other."""
+        if not self.cfg.fate["camera_motion_update"]:
             self.stats["camera_motion_updates_skipped"] += len(rows)
             return
-        order = np.lexsort((-m.score, m.track))
-        first = order[np.r_[True, m.track[order][1:] != m.track[order][:-1]]]
+        shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
         tr = self.tracks
-        for c in np.unique(m.camera[first]):
-            pick = first[m.camera[first] == c]
+        for c in np.unique(m.camera):
+            pick = np.flatnonzero(m.camera == c)
             r = rows[np.searchsorted(local, m.track[pick])]
-            cam, box = cameras[c], dets2d[c].boxes[m.det[pick]]
-            z = np.stack([(box[:, 0] + box[:, 2]) / 2, (box[:, 1] + box[:, 3]) / 2], axis=1)
-            z_hat, J = _project_center(tr.X[r, :3], cam)
+            det = dets2d[c].boxes[m.det[pick]]
+            dt = cameras[c].stamp - tick.stamp if shift else 0.0
             for model, sel in self._model_groups(r):
                 rr, d = r[sel], motion.STATE_DIM[model]
-                H = np.zeros((len(rr), 2, d))
-                H[:, :, :3] = J[sel]
-                X, P = kf_update(tr.X[rr, :d], tr.P[rr, :d, :d], z[sel], z_hat[sel], H, np.full(2, var),
-                                 motion.YAW_INDEX[model], meas_yaw_index=None)
-                tr.X[rr, :d] = X
-                tr.P[np.ix_(rr, range(d), range(d))] = P
-            self.stats["camera_motion_updates"] += len(r)
+                res = image_update(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel], cameras[c], dt,
+                                   self._camera_noise)
+                tr.X[rr, :d] = res.X
+                tr.P[np.ix_(rr, range(d), range(d))] = res.P
+                self.stats["camera_motion_updates"] += int(res.updated.sum())
+                self.stats["camera_motion_gated"] += int(res.gated.sum())
+                self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())
 
     def _record_hit(self, rows: np.ndarray, kind: UpdateKind) -> None:
         tr = self.tracks
@@ -263,7 +280,7 @@ class FusionPolyTracker:
         new = TrackState(
             id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(), X=np.zeros((n, DMAX)),
             P=np.zeros((n, DMAX, DMAX)), score=self.life.birth_score(dets.score, s2d, dets.label),
-            score_sum=np.zeros(n), n_records=np.zeros(n, np.int64), hits=np.ones(n, np.int64),
+            score_sum=np.zeros(n), n_records=np.zeros(n), hits=np.ones(n, np.int64),
             miss=np.zeros(n, np.int64), age=np.zeros(n, np.int64), kind=np.full(n, UpdateKind.BIRTH, np.int8),
             out_score=np.zeros(n), out_velocity=dets.velocity.copy())
         self.next_id += n
@@ -280,8 +297,9 @@ class FusionPolyTracker:
     def _finish(self, sync: bool) -> Tracks:
         tr = self.tracks
         born = tr.kind == UpdateKind.BIRTH
-        tr.score_sum += tr.score
-        tr.n_records += 1
+        w = 1.0 + self._e if sync else self._e         # the online average, weighted by time (fate.py)
+        tr.score_sum += w * tr.score
+        tr.n_records += w
         dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label) & ~born
         self.stats["tracks_ended"] += int(dead.sum())
         tr.keep(~dead)
@@ -330,13 +348,3 @@ def _concat(a: Detections3D, b: Detections3D) -> Detections3D:
     return Detections3D(np.concatenate([a.boxes, b.boxes]), np.concatenate([a.velocity, b.velocity]),
                         np.concatenate([a.score, b.score]), np.concatenate([a.label, b.label]))
 
-
-def _project_center(points: np.ndarray, cam: CameraView) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (N, 2) of world points and their Jacobian d(u, v)/d(x, y, z), (N, 2, 3)."""
-    pc = camera_points(points, cam.world_to_cam)
-    R = cam.world_to_cam[:3, :3]
-    fx, fy, cx, cy = cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]
-    z = pc[:, 2:3]
-    uv = np.stack([fx * pc[:, 0] / z[:, 0] + cx, fy * pc[:, 1] / z[:, 0] + cy], axis=1)
-    J = np.stack([fx / z * (R[0] - pc[:, 0:1] / z * R[2]), fy / z * (R[1] - pc[:, 1:2] / z * R[2])], axis=1)
-    return uv, J

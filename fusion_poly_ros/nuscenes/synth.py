@@ -2,7 +2,8 @@
 
 Writes the 13 tables (scenes named after the official val split), a map record with its PNG, a noisy
 3D detection submission (`detections_3d.json`) and noisy 2D detections in the Fusion-Poly 4 Hz layout
-(`detections_2d.json`). Everything is drawn from numpy Generators seeded by (seed, scene index), and
+(`detections_2d.json`); with camera_rate 12 also the 2D detections of every camera image in the EagerMOT
+layout (`detections_2d_12hz.json`), whose keyframe and mid images carry the very detections of the 4 Hz file. Everything is drawn from numpy Generators seeded by (seed, scene index), and
 tokens are hashes of (seed, record identity), so a seed reproduces the files byte for byte.
 """
 from __future__ import annotations
@@ -23,7 +24,8 @@ from fusion_poly_ros.core.projection import camera_points, project_boxes
 from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D
 from fusion_poly_ros.errors import UserError
 
-from .formats import MID_SUFFIX, Frame2D, detection_records, write_fusion_poly_2d, write_submission
+from .formats import (MID_SUFFIX, Frame2D, detection_records, write_eagermot_2d, write_fusion_poly_2d,
+                      write_submission)
 from .geometry import invert_rigid, pose_matrix, yaw_quaternion
 from .rig import CAMERA_RIG, IMAGE_HEIGHT, IMAGE_WIDTH, LIDAR_ROTATION, LIDAR_TRANSLATION
 from .synth_noise import Snapshot, detect_2d, detect_3d, detect_statics, lidar_points
@@ -34,6 +36,8 @@ from .tables import LIDAR, split_scene_names
 VERSION = "v1.0-trainval"
 DETECTIONS_3D = "detections_3d.json"
 DETECTIONS_2D = "detections_2d.json"
+DETECTIONS_2D_12HZ = "detections_2d_12hz.json"
+CAMERA_RATES = (4, 12)      # Hz of the 2D detection streams written
 KEYFRAMES = (39, 41)        # keyframes per scene: inclusive range
 ANNOTATION_RANGE = 60.0     # m from the LiDAR: objects are annotated while within it
 CAMERA_RANGE = 90.0         # m: farther objects get no 2D detection
@@ -55,6 +59,7 @@ class SynthSummary:
     boxes_3d: int
     frames_2d: int
     boxes_2d: int
+    frames_12hz: int = 0
 
 
 @dataclass
@@ -65,6 +70,7 @@ class _Tables:
     rows: dict[str, list] = field(default_factory=lambda: {name: [] for name in _TABLE_NAMES})
     results_3d: dict[str, list] = field(default_factory=dict)
     frames_2d: list = field(default_factory=list)
+    frames_12hz: list | None = None         # every camera image (camera_rate 12)
 
     def token(self, *parts) -> str:
         return hashlib.md5("/".join(map(str, (self.seed,) + parts)).encode()).hexdigest()
@@ -78,14 +84,17 @@ _TABLE_NAMES = ("attribute", "calibrated_sensor", "category", "ego_pose", "insta
                 "sample_annotation", "sample_data", "scene", "sensor", "visibility")
 
 
-def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = False) -> SynthSummary:
+def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = False,
+             camera_rate: int = 4) -> SynthSummary:
     """Write a synthetic dataset of `scenes` val-named scenes under `out` (see the module docstring)."""
     names = split_scene_names("val", VERSION)
     if not 1 <= scenes <= len(names):
         raise UserError(f"--scenes must be between 1 and {len(names)} (the number of val scenes), got {scenes}")
+    if camera_rate not in CAMERA_RATES:
+        raise UserError(f"--camera-rate must be one of {', '.join(map(str, CAMERA_RATES))}, got {camera_rate}")
     out = Path(out)
     _check_target(out)
-    tables = _Tables(seed)
+    tables = _Tables(seed, frames_12hz=[] if camera_rate == 12 else None)
     _static_tables(tables)
     for i in tqdm(range(scenes), desc="synth scenes", disable=not progress, file=sys.stderr):
         _scene(tables, i, names[i])
@@ -96,9 +105,11 @@ def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = F
         (root / f"{name}.json").write_text(json.dumps(tables.rows[name], separators=(",", ":")), encoding="utf-8")
     write_submission(out / DETECTIONS_3D, tables.results_3d)
     write_fusion_poly_2d(out / DETECTIONS_2D, tables.frames_2d)
+    if tables.frames_12hz is not None:
+        write_eagermot_2d(out / DETECTIONS_2D_12HZ, tables.frames_12hz)
     return SynthSummary(out, tuple(names[:scenes]), len(tables.rows["sample"]), len(tables.rows["sample_annotation"]),
                         sum(map(len, tables.results_3d.values())), len(tables.frames_2d),
-                        sum(len(f.dets) for f in tables.frames_2d))
+                        sum(len(f.dets) for f in tables.frames_2d), len(tables.frames_12hz or ()))
 
 
 def _check_target(out: Path) -> None:
@@ -340,6 +351,7 @@ def _detections_2d(t: _Tables, ctx: _SceneCtx, rng: np.random.Generator, ann: _A
     for a mid frame) with every object as a potential occluder.
     """
     lidar = ctx.times.lidar
+    drawn: dict[tuple[str, int], Frame2D] = {}
     for k, tok in enumerate(ctx.sample_tokens):
         if k:
             mid_time = ctx.seconds(lidar[k - 1] + (lidar[k] - lidar[k - 1]) // 2)
@@ -348,12 +360,33 @@ def _detections_2d(t: _Tables, ctx: _SceneCtx, rng: np.random.Generator, ann: _A
             for cam in CAMERAS:
                 j = int(ctx.times.cameras[cam].mid_index[k])
                 if j >= 0:
-                    t.frames_2d.append(_image(ctx, rng, cam, j, present, visible, tok + MID_SUFFIX, tok,
-                                              cam_tokens[cam][j]))
+                    drawn[cam, j] = _image(ctx, rng, cam, j, present, visible, tok + MID_SUFFIX, tok,
+                                           cam_tokens[cam][j])
+                    t.frames_2d.append(drawn[cam, j])
         for cam in CAMERAS:
             j = int(ctx.times.cameras[cam].key_index[k])
-            t.frames_2d.append(_image(ctx, rng, cam, j, ann.mask[k], ann.snapshots[k].visible, tok, tok,
-                                      cam_tokens[cam][j]))
+            drawn[cam, j] = _image(ctx, rng, cam, j, ann.mask[k], ann.snapshots[k].visible, tok, tok,
+                                   cam_tokens[cam][j])
+            t.frames_2d.append(drawn[cam, j])
+    if t.frames_12hz is not None:
+        _detections_12hz(t, ctx, ann, cam_tokens, drawn)
+
+
+def _detections_12hz(t: _Tables, ctx: _SceneCtx, ann: _Annotated, cam_tokens: dict[str, list[str]],
+                     drawn: dict[tuple[str, int], Frame2D]) -> None:
+    """Every camera image: the 4 Hz stream's images as drawn, the others from a generator of their own (so the
+    4 Hz files do not depend on the rate). Occlusion per image at its own stamp."""
+    rng = np.random.default_rng([t.seed, ctx.index, 12])
+    for cam in CAMERAS:
+        times = ctx.times.cameras[cam]
+        for j, k in enumerate(times.keyframe_of()):
+            frame = drawn.get((cam, j))
+            if frame is None:
+                visible = _snapshot(rng, ctx.world, ctx.seconds(times.stamps[j]))[0].visible
+                present = ann.mask[k - 1] & ann.mask[k] if k else ann.mask[k]
+                tok = ctx.sample_tokens[k]
+                frame = _image(ctx, rng, cam, j, present, visible, tok, tok, cam_tokens[cam][j])
+            t.frames_12hz.append(frame)
 
 
 def _image(ctx: _SceneCtx, rng: np.random.Generator, cam: str, j: int, present: np.ndarray, visible: np.ndarray,

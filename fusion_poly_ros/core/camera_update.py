@@ -1,0 +1,163 @@
+"""Image-plane EKF update of tracks from their matched 2D detections (camera-only evidence moves the state).
+
+Measurement: the detection's bounds z = [x1, y1, x2, y2]. Prediction h(X): the bounds of hull(corners) ∩ image
+of the track's box at the camera's own stamp (centre moved by the track velocity times t_cam - t_tick), with
+GAAM's analytic clipped-bounds derivative for the Jacobian. A bound on the image border, in the detection or in
+the prediction, carries no information about the object and is left out (where the border cuts both bounds of
+an axis, that axis is not measured), as is a bound the border clip puts at a crossing of a box edge. Noise per bound: std = pixel_std + relative_std[class] * extent (the
+detection's width for x bounds, its height for y bounds), i.e. the 2D detector's pixel noise together with
+the track's own size error, both growing with the box.
+
+Only position and velocity-like columns take the gain: size, yaw and turn rate keep their values (a consider
+or Schmidt update: the bounds' derivatives by size and yaw put their uncertainty into the innovation
+covariance), and P follows the Joseph form.
+Rows whose squared Mahalanobis distance exceeds the chi-square quantile of their number of measured bounds
+are gated out.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from . import motion
+from .gaam import clipped_bounds
+from .geometry import corners
+from .types import CameraView
+
+_COORD = np.array([0, 1, 0, 1])                       # u or v of each bound x1, y1, x2, y2
+# state columns a camera update may change, per motion model (position, then velocity / acceleration)
+FREE_COLUMNS: dict[str, np.ndarray] = {
+    "CV": np.array([0, 1, 2, 6, 7, 8]),
+    "CA": np.array([0, 1, 2, 6, 7, 8, 9, 10, 11]),
+    "CTRV": np.array([0, 1, 2, 6]),
+    "CTRA": np.array([0, 1, 2, 6, 7]),
+    "BICYCLE": np.array([0, 1, 2, 6, 7]),
+}
+# speed column of the heading models (the velocity is speed times (cos yaw, sin yaw))
+_SPEED = {"CTRV": 6, "CTRA": 6, "BICYCLE": 6}
+
+
+@dataclass(frozen=True)
+class CameraUpdateSettings:
+    """Noise and gate of the image-plane update."""
+
+    pixel_std: float                # px, the detector's noise floor per bound
+    relative_std: np.ndarray        # (classes,) per-bound std as a fraction of the box extent
+    gate_probability: float         # chi-square quantile of the Mahalanobis gate
+    border_margin: float = 1.0      # px: a bound this close to the image border is not measured
+
+
+@dataclass
+class UpdateResult:
+    X: np.ndarray                   # (n, d) posterior states (rows not updated are unchanged)
+    P: np.ndarray                   # (n, d, d)
+    updated: np.ndarray             # (n,) bool: the update was applied
+    gated: np.ndarray               # (n,) bool: measured but outside the gate
+    unmeasured: np.ndarray          # (n,) bool: not projectable, or every bound on the border
+
+
+def predicted_bounds(model: str, X: np.ndarray, cam: CameraView, dt: float) -> tuple[np.ndarray, np.ndarray,
+                                                                                     np.ndarray]:
+    """Image bounds (n, 4) of the tracks' boxes at the camera's stamp (dt = t_cam - t_state after it), which of
+    them are measurable (n, 4: valid, and attained at a box corner inside the image rather than at a crossing
+    of the border), and their Jacobians d bounds / d state (n, 4, d): position and velocity from GAAM's
+    clipped-bounds derivative, size and yaw (for the innovation covariance only) from the bound's corner."""
+    n, d = X.shape
+    boxes, vel = motion.to_output(model, X)
+    centre = boxes[:, :3].copy()
+    centre[:, :2] += vel * dt
+    K, T = cam.K, cam.world_to_cam
+    if n == 0 or not np.all(K[2] == [0.0, 0.0, 1.0]):
+        return np.full((n, 4), -1.0), np.zeros((n, 4), dtype=bool), np.zeros((n, 4, d))
+    KR = np.broadcast_to(K @ T[:3, :3], (n, 3, 3))
+    local = corners(boxes) - boxes[:, None, :3]                                  # (n, 8, 3)
+    pix = (KR[0] @ centre.T + (K @ T[:3, 3])[:, None]).T[:, :, None] + KR @ np.swapaxes(local, 1, 2)
+    size = np.broadcast_to(np.array([cam.width, cam.height], dtype=np.float64), (n, 2))
+    rows = (KR[:, _COORD], KR[:, None, 2], np.arange(n)[:, None])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        box, valid, dcentre = clipped_bounds(pix, KR, rows, size, np.ones(n, dtype=bool))
+        uv = pix[:, :2] / pix[:, 2:3]
+    at = np.concatenate([uv.argmin(axis=2), uv.argmax(axis=2)], axis=1)          # (n, 4) extreme corners
+    corner_value = uv[np.arange(n)[:, None], _COORD, at]
+    ok = valid[:, None] & (np.abs(box - corner_value) <= 1e-6 * (1.0 + np.abs(box)))
+    ok &= np.isfinite(box) & np.isfinite(dcentre).all(axis=2)
+    H = np.where(ok[..., None], dcentre, 0.0) @ _centre_jacobian(model, X, dt)
+    moves = _corner_moves(boxes, local)                                          # (n, 8, 3, 4): w, l, h, yaw
+    shape = np.einsum("nbk,nbkp->nbp", np.where(ok[..., None], dcentre, 0.0), moves[np.arange(n)[:, None], at])
+    H[:, :, [3, 4, 5, motion.YAW_INDEX[model]]] += shape
+    return box, ok, H
+
+
+def _corner_moves(boxes: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """d corner / d (w, l, h, yaw) of every corner, (n, 8, 3, 4), from the corners' offsets `local` (n, 8, 3)."""
+    c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
+    axes = np.zeros((len(boxes), 3, 3))                                          # box y (w), x (l), z (h) axes
+    axes[:, 0, :2] = np.stack([-s, c], axis=1)
+    axes[:, 1, :2] = np.stack([c, s], axis=1)
+    axes[:, 2, 2] = 1.0
+    along = np.einsum("nkj,naj->nka", local, axes) / boxes[:, None, 3:6]       # (n, 8, 3) offset / size
+    out = np.zeros(local.shape + (4,))
+    out[..., :3] = np.einsum("nka,naj->nkja", along, axes)
+    out[..., 0, 3], out[..., 1, 3] = -local[..., 1], local[..., 0]               # z x offset
+    return out
+
+
+def _centre_jacobian(model: str, X: np.ndarray, dt: float) -> np.ndarray:
+    """d (box centre at the camera stamp) / d state, (n, 3, d)."""
+    n, d = X.shape
+    J = np.zeros((n, 3, d))
+    J[:, [0, 1, 2], [0, 1, 2]] = 1.0
+    if model in _SPEED:
+        v, yaw = X[:, _SPEED[model]], X[:, motion.YAW_INDEX[model]]
+        c, s = np.cos(yaw), np.sin(yaw)
+        J[:, 0, _SPEED[model]], J[:, 1, _SPEED[model]] = c * dt, s * dt
+        J[:, 0, motion.YAW_INDEX[model]], J[:, 1, motion.YAW_INDEX[model]] = -v * s * dt, v * c * dt
+    else:
+        J[:, 0, 6] = J[:, 1, 7] = dt
+    return J
+
+
+def bound_noise(det: np.ndarray, label: np.ndarray, settings: CameraUpdateSettings) -> np.ndarray:
+    """(n, 4) measurement variances of the detection bounds."""
+    extent = np.abs(det[:, 2:] - det[:, :2])[:, [0, 1, 0, 1]]
+    std = settings.pixel_std + settings.relative_std[label][:, None] * extent
+    return std * std
+
+
+def measured_bounds(pred: np.ndarray, det: np.ndarray, cam: CameraView, margin: float) -> np.ndarray:
+    """(n, 4) bool: bounds that lie off the image border both in the prediction and in the detection."""
+    limit = np.array([cam.width, cam.height, cam.width, cam.height], dtype=np.float64)[None]
+    off = lambda b: (b > margin) & (b < limit - margin)               # noqa: E731
+    return off(pred) & off(det)
+
+
+def image_update(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, det: np.ndarray, cam: CameraView,
+                 dt: float, settings: CameraUpdateSettings) -> UpdateResult:
+    """One gated image-plane update of n tracks of one motion model, each by its matched box `det` (n, 4) in
+    camera `cam`; dt = cam.stamp - the stamp of the states."""
+    n, d = X.shape
+    pred, measurable, H = predicted_bounds(model, X, cam, dt)
+    use = measured_bounds(pred, det, cam, settings.border_margin) & measurable
+    count = use.sum(axis=1)
+    unmeasured = count == 0
+    y = np.where(use, det - pred, 0.0)
+    H = np.where(use[..., None], H, 0.0)
+    R = np.where(use, bound_noise(det, label, settings), 1.0)
+    PHt = P @ np.swapaxes(H, 1, 2)                                               # (n, d, 4)
+    S = H @ PHt
+    S[:, np.arange(4), np.arange(4)] += R
+    Sinv_y = np.linalg.solve(S, y[..., None])[..., 0]
+    dist2 = np.einsum("ni,ni->n", y, Sinv_y)
+    gate = chi2.ppf(settings.gate_probability, np.maximum(count, 1))
+    ok = ~unmeasured & (dist2 <= gate)
+    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)           # P H^T S^-1 (S symmetric)
+    frozen = np.setdiff1d(np.arange(d), FREE_COLUMNS[model])
+    K[:, frozen] = 0.0
+    K[~ok] = 0.0
+    IKH = np.eye(d) - K @ H
+    X_post = X + np.einsum("nij,nj->ni", K, y)
+    P_post = IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ (R[..., None] * np.swapaxes(K, 1, 2))
+    P_post = np.where(ok[:, None, None], 0.5 * (P_post + np.swapaxes(P_post, 1, 2)), P)
+    return UpdateResult(np.where(ok[:, None], X_post, X), P_post, ok, ~unmeasured & ~ok, unmeasured)

@@ -1,0 +1,124 @@
+"""Camera rate: the lifecycle gives nearly the same scores at 4 and 12 images per second, and the image-plane
+update carries a manoeuvring car through a LiDAR dropout."""
+import copy
+
+import numpy as np
+import pytest
+
+from fusion_poly_ros.core.config import default_config, from_dict
+from fusion_poly_ros.core.tracker import FusionPolyTracker
+from fusion_poly_ros.core.types import CLASS_INDEX, Tick
+from scene import async_tick, sync_tick
+
+CAR, PED, TRUCK = (CLASS_INDEX[c] for c in ("car", "pedestrian", "truck"))
+LABELS = np.array([CAR, PED, TRUCK])
+START = np.array([[10.0, -3.0, 0.8, 1.95, 4.6, 1.7, 0.0],
+                  [12.0, 2.0, 0.9, 0.7, 0.7, 1.75, np.pi / 2],
+                  [-15.0, 1.0, 1.5, 2.5, 7.0, 3.0, np.pi]])
+VEL = np.array([[5.0, 0.0], [0.0, 0.8], [-4.0, 0.0]])
+LIDAR_DROPOUT = (2.0, 3.5)          # s: no 3D detections in [start, end)
+GONE = 5.0                          # s: the pedestrian leaves every sensor
+
+
+def _config(update: bool):
+    raw = copy.deepcopy(default_config().raw)
+    raw["fate"]["camera_motion_update"] = update
+    return from_dict(raw)
+
+
+def _truth(t):
+    b = START.copy()
+    b[:, :2] += VEL * t
+    return b
+
+
+def _present(t):
+    return np.array([True, t < GONE, True])
+
+
+def _ticks(rate_hz: float, duration: float = 8.0):
+    """Sync ticks every 0.5 s, camera-only ticks at `rate_hz` in between."""
+    out, per = [], int(round(rate_hz / 2))
+    for k in range(int(duration * 2)):
+        t0 = 0.5 * k
+        keep = _present(t0)
+        lidar = not LIDAR_DROPOUT[0] <= t0 < LIDAR_DROPOUT[1]
+        tick = sync_tick(t0, _truth(t0)[keep], LABELS[keep], velocity=VEL[keep])
+        out.append(tick if lidar else Tick(t0, True, cameras=tick.cameras))
+        for j in range(1, per):
+            t = t0 + 0.5 * j / per
+            out.append(async_tick(t, _truth(t), LABELS, visible=_present(t)))
+    return out
+
+
+def _sync_scores(rate_hz: float, update: bool = False):
+    """Per sync tick: {track id: score}."""
+    trk = FusionPolyTracker(_config(update))
+    scores = []
+    for tick in _ticks(rate_hz):
+        out = trk.step(tick)
+        if tick.sync:
+            scores.append({int(i): float(s) for i, s in zip(out.id, out.score)})
+    return scores, trk
+
+
+def test_scores_at_4_and_12_hz_are_nearly_the_same_with_the_motion_update_off():
+    slow, _ = _sync_scores(4.0)
+    fast, _ = _sync_scores(12.0)
+    assert [sorted(s) for s in slow] == [sorted(f) for f in fast]      # same tracks reported at every keyframe
+    diff = max(abs(s[i] - f[i]) for s, f in zip(slow, fast) for i in s)
+    assert diff < 0.05
+    # the pedestrian, gone at 5 s, is deleted at the same keyframe at both rates
+    assert [0 in s and 1 in s for s in slow] == [0 in f and 1 in f for f in fast]
+
+
+def test_without_rate_invariance_the_12_hz_stream_would_inflate_the_scores():
+    """The same scene with the official per-tick rule (every tick counts 0.25 s) drifts far apart."""
+    raw = copy.deepcopy(default_config().raw)
+    raw["official_compat"] = True                              # fixed dt: every tick is one 0.25 s step
+    trk_slow, trk_fast = FusionPolyTracker(from_dict(raw)), FusionPolyTracker(from_dict(raw))
+    slow = [trk_slow.step(t) for t in _ticks(4.0)]
+    fast = [trk_fast.step(t) for t in _ticks(12.0)]
+    slow_ped = [float(o.score[o.id == 1][0]) for o, t in zip(slow, _ticks(4.0)) if t.sync and 1 in o.id]
+    fast_ped = [float(o.score[o.id == 1][0]) for o, t in zip(fast, _ticks(12.0)) if t.sync and 1 in o.id]
+    n = min(len(slow_ped), len(fast_ped))
+    assert max(abs(a - b) for a, b in zip(slow_ped[:n], fast_ped[:n])) > 0.05
+
+
+def _turning_car(t):
+    """A car turning left at 0.4 rad/s and 6 m/s ahead of the ego from t = 1 s."""
+    x, y, yaw = 12.0 + 6.0 * min(t, 1.0), -2.0, 0.0
+    if t > 1.0:
+        w, v, tt = 0.4, 6.0, t - 1.0
+        x += v / w * np.sin(w * tt)
+        y += v / w * (1 - np.cos(w * tt))
+        yaw = w * tt
+    return np.array([[x, y, 0.8, 1.95, 4.6, 1.7, yaw]])
+
+
+def _turn_error(update: bool, rate_hz: float = 12.0) -> tuple[float, FusionPolyTracker]:
+    trk = FusionPolyTracker(_config(update))
+    label = np.array([CAR])
+    per = int(round(rate_hz / 2))
+    err = 0.0
+    for k in range(12):
+        t0 = 0.5 * k
+        box = _turning_car(t0)
+        vel = (_turning_car(t0 + 0.01)[:, :2] - box[:, :2]) / 0.01
+        tick = sync_tick(t0, box, label, velocity=vel)
+        out = trk.step(tick if t0 < 2.0 else Tick(t0, True, cameras=tick.cameras))   # LiDAR lost from 2 s
+        if t0 >= 2.0:
+            assert len(out) == 1
+            err = max(err, float(np.hypot(*(out.boxes[0, :2] - box[0, :2]))))
+        for j in range(1, per):
+            t = t0 + 0.5 * j / per
+            trk.step(async_tick(t, _turning_car(t), label))
+    return err, trk
+
+
+def test_the_image_plane_update_follows_a_turning_car_through_a_lidar_dropout():
+    off, _ = _turn_error(False)
+    on, trk = _turn_error(True)
+    assert trk.stats["camera_motion_updates"] > 40
+    assert off > 2.0                                          # pure prediction drifts off the turn
+    assert on < 0.5 * off

@@ -1,5 +1,5 @@
 """Camera rate: the lifecycle gives nearly the same scores at 4 and 12 images per second, and the image-plane
-update carries a manoeuvring car through a LiDAR dropout."""
+update carries a stopping pedestrian through a LiDAR dropout."""
 import copy
 
 import numpy as np
@@ -85,40 +85,36 @@ def test_without_rate_invariance_the_12_hz_stream_would_inflate_the_scores():
     assert max(abs(a - b) for a, b in zip(slow_ped[:n], fast_ped[:n])) > 0.05
 
 
-def _turning_car(t):
-    """A car turning left at 0.4 rad/s and 6 m/s ahead of the ego from t = 1 s."""
-    x, y, yaw = 12.0 + 6.0 * min(t, 1.0), -2.0, 0.0
-    if t > 1.0:
-        w, v, tt = 0.4, 6.0, t - 1.0
-        x += v / w * np.sin(w * tt)
-        y += v / w * (1 - np.cos(w * tt))
-        yaw = w * tt
-    return np.array([[x, y, 0.8, 1.95, 4.6, 1.7, yaw]])
+def _stopping_pedestrian(t):
+    """A pedestrian 10 m ahead walking right at 1.4 m/s who stops at t = 2 s."""
+    return np.array([[10.0, 1.0 - 1.4 * min(t, 2.0), 0.9, 0.7, 0.7, 1.75, -np.pi / 2]])
 
 
-def _turn_error(update: bool, rate_hz: float = 12.0) -> tuple[float, FusionPolyTracker]:
+def _turn_error(update: bool, rate_hz: float = 12.0) -> tuple[float, int, FusionPolyTracker]:
+    """Largest position error of the track (its state, reported or not) and the keyframes reporting it."""
     trk = FusionPolyTracker(_config(update))
-    label = np.array([CAR])
+    label = np.array([PED])
     per = int(round(rate_hz / 2))
-    err = 0.0
-    for k in range(12):
+    err, reported = 0.0, 0
+    for k in range(8):
         t0 = 0.5 * k
-        box = _turning_car(t0)
-        vel = (_turning_car(t0 + 0.01)[:, :2] - box[:, :2]) / 0.01
+        box = _stopping_pedestrian(t0)
+        vel = (_stopping_pedestrian(t0 + 0.01)[:, :2] - box[:, :2]) / 0.01
         tick = sync_tick(t0, box, label, velocity=vel)
-        out = trk.step(tick if t0 < 2.0 else Tick(t0, True, cameras=tick.cameras))   # LiDAR lost from 2 s
-        if t0 >= 2.0:
-            assert len(out) == 1
-            err = max(err, float(np.hypot(*(out.boxes[0, :2] - box[0, :2]))))
+        out = trk.step(tick if t0 < 2.0 else Tick(t0, True, cameras=tick.cameras))
+        reported += out.id.tolist() == [0]
+        assert trk.tracks.id.tolist() == [0]
+        err = max(err, float(np.hypot(*(trk.tracks.X[0, :2] - box[0, :2]))))
         for j in range(1, per):
             t = t0 + 0.5 * j / per
-            trk.step(async_tick(t, _turning_car(t), label))
-    return err, trk
+            trk.step(async_tick(t, _stopping_pedestrian(t), label))
+    return err, reported, trk
 
 
-def test_the_image_plane_update_follows_a_turning_car_through_a_lidar_dropout():
-    off, _ = _turn_error(False)
-    on, trk = _turn_error(True)
-    assert trk.stats["camera_motion_updates"] > 40
-    assert off > 2.0                                          # pure prediction drifts off the turn
+def test_the_image_plane_update_follows_a_stopping_pedestrian_through_a_lidar_dropout():
+    off, seen_off, _ = _turn_error(False)
+    on, seen_on, trk = _turn_error(True)
+    assert trk.stats["camera_motion_updates"] == 40                # every async tick
+    assert off > 1.5                                          # pure prediction walks on
     assert on < 0.5 * off
+    assert seen_on == 8 > seen_off                            # and the track stays matched and reported

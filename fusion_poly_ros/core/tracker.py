@@ -10,9 +10,9 @@ import numpy as np
 from . import motion
 from .config import TrackerConfig
 from .facm import CameraMatches, match_2d, match_3d
-from .fate import Lifecycle
-from .gaam import GaamSettings, refine
 from .camera_update import CameraUpdateSettings, image_update
+from .fate import Lifecycle
+from .gaam import refine
 from .kalman import kf_predict_cov, kf_update
 from .preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
 from .types import CLASSES, CameraView, Detections3D, Tick, Tracks, UpdateKind
@@ -62,13 +62,12 @@ class FusionPolyTracker:
         self.cfg = config
         self.params = config.classes
         self.life = Lifecycle(config)
-        g = config.gaam
-        self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
+        self.gaam = config.gaam
         self._noise = self._noise_tables()
         f = config.fate
-        self._camera_noise = CameraUpdateSettings(np.sqrt(f["gamma"]) * f["camera_pixel_std"],
-                                                  np.sqrt(f["gamma"]) * self.params.camera_rel_std,
-                                                  f["camera_gate_probability"])
+        self._camera_noise = CameraUpdateSettings(np.sqrt(f.gamma) * f.camera_pixel_std,
+                                                  np.sqrt(f.gamma) * self.params.camera_rel_std,
+                                                  f.camera_gate_probability)
         self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
         self.reset()
 
@@ -91,7 +90,7 @@ class FusionPolyTracker:
         if self.last_stamp is not None and not tick.stamp > self.last_stamp:
             self.stats["tick_not_after_previous"] += 1
             return self.last_output
-        if not tick.sync and not self.cfg.switches["use_async"]:
+        if not tick.sync and not self.cfg.switches.use_async:
             self.stats["async_tick_ignored"] += 1
             return self.last_output
         self.stats["sync_ticks" if tick.sync else "async_ticks"] += 1
@@ -123,23 +122,26 @@ class FusionPolyTracker:
     def _dt(self, tick: Tick) -> float:
         if self.cfg.official_compat:
             t = self.cfg.timing
-            return t["compat_dt_async"] if self.cfg.switches["use_async"] else t["compat_dt_sync"]
+            return t.compat_dt_async if self.cfg.switches.use_async else t.compat_dt_sync
         dt = 0.0 if self.last_stamp is None else tick.stamp - self.last_stamp
-        if dt > self.cfg.timing["max_dt"]:
+        if dt > self.cfg.timing.max_dt:
             self.stats["dt_clipped"] += 1
-            dt = self.cfg.timing["max_dt"]
+            dt = self.cfg.timing.max_dt
         return dt
 
     def _mid_frames(self, sync: bool, dt: float) -> float:
         """How many official mid frames this tick stands for (fate.py): an async image dt after the previous
         tick covers dt / (2 tau - dt) of a keyframe interval's camera-only time (1 at 4 Hz, 1/5 at 12 Hz; at most
-        1); a sync tick, the share of its interval that no async tick covered (0 without async ticks)."""
-        tau = self.cfg.timing["async_reference_dt"]
+        1); a sync tick, the share of its interval that no async tick covered (0 without async ticks). In
+        official_compat every async tick is one mid frame and a sync tick none, as in the official code."""
+        tau = self.cfg.timing.async_reference_dt
+        if self.cfg.official_compat:
+            return 0.0 if sync else 1.0
         if not sync:
             e = min(1.0, dt / max(2.0 * tau - dt, 1e-9))
             self._async_share += e
             return e
-        e = max(0.0, 1.0 - self._async_share) if self.cfg.switches["use_async"] and self.last_stamp is not None \
+        e = max(0.0, 1.0 - self._async_share) if self.cfg.switches.use_async and self.last_stamp is not None \
             else 0.0
         self._async_share = 0.0
         return e
@@ -151,7 +153,7 @@ class FusionPolyTracker:
         if not len(tr):
             return
         grow_cov = tick.sync or not self.cfg.official_compat
-        q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing["q_reference_dt"]
+        q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing.q_reference_dt
         for model, idx in self._model_groups():
             d = motion.STATE_DIM[model]
             X, F = motion.predict(model, tr.X[idx, :d], dt)
@@ -170,32 +172,32 @@ class FusionPolyTracker:
         # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
         fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
         pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
-                                                       self.cfg.association["nms_gate"]))
+                                                       self.cfg.association.nms_gate))
         mix = fused.mix
-        if sw["gaam"] and len(mix):
+        if sw.gaam and len(mix):
             mix = self._timed("gaam", refine, mix, fused.mix_box2d, fused.mix_camera, cameras, self.gaam, self.stats)
         groups = [(mix, fused.mix_s2d, p.theta_fm, UpdateKind.MIX), (pure3d, np.zeros(len(pure3d)), p.theta_sm,
                                                                     UpdateKind.LIDAR)]
-        if not sw["facm"]:
+        if not sw.facm:
             groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))], p.theta_fm,
                        UpdateKind.LIDAR)]
         free = np.ones(len(self.tracks), dtype=bool)
         prior = self._track_output(np.arange(len(self.tracks)))   # unmatched tracks keep it through the stages
         births = []
         for stage, (d, s2d, limit, kind) in enumerate(groups, start=1):
-            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw["facm"])
+            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw.facm)
             self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
             free[cols] = False
             unmatched = np.ones(len(d), dtype=bool)
             unmatched[rows] = False
             births.append((d.subset(unmatched), s2d[unmatched], kind))
-        if sw["facm"]:
+        if sw.facm:
             self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
         for d, s2d, kind in births:
             self._birth(d, s2d, kind)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
-        if self.cfg.switches["facm"]:
+        if self.cfg.switches.facm:
             n = len(self.tracks)
             self._timed("async", self._stage_2d, tick, cameras, tuple(c.dets for c in cameras),
                         self._track_output(np.arange(n)), np.ones(n, dtype=bool), self.params.theta_async, False)
@@ -205,7 +207,7 @@ class FusionPolyTracker:
         idx = np.flatnonzero(free)
         metric = self.params.metric if facm else ("agiou_3d",) * len(CLASSES)
         rows, cols = match_3d(dets, prior_boxes[idx], self.tracks.label[idx], limit, metric,
-                              self.cfg.association["center_gate"])
+                              self.cfg.association.center_gate)
         return rows, idx[cols]
 
     def _stage_2d(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray], free: np.ndarray,
@@ -214,7 +216,7 @@ class FusionPolyTracker:
         if not len(idx):
             return
         boxes, vel = prior[0][idx], prior[1][idx]
-        shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
+        shift = self.cfg.association.camera_time_shift and not self.cfg.official_compat
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
                      self.gaam.integer_projection)
         if not len(m.track):
@@ -246,11 +248,12 @@ class FusionPolyTracker:
 
     def _camera_motion_update(self, tick: Tick, rows, m: CameraMatches, local, cameras, dets2d) -> None:
         """Async: every matched camera's 2D box updates position and velocity in the image plane, R = gamma C
-        (camera_update.py); one camera after the other."""
-        if not self.cfg.fate["camera_motion_update"]:
+        (camera_update.py), one camera after the other, if fate.camera_motion_update is on (else the matched
+        tracks are counted as skipped)."""
+        if not self.cfg.fate.camera_motion_update:
             self.stats["camera_motion_updates_skipped"] += len(rows)
             return
-        shift = self.cfg.association["camera_time_shift"] and not self.cfg.official_compat
+        shift = self.cfg.association.camera_time_shift and not self.cfg.official_compat
         tr = self.tracks
         for c in np.unique(m.camera):
             pick = np.flatnonzero(m.camera == c)
@@ -304,7 +307,7 @@ class FusionPolyTracker:
         self.stats["tracks_ended"] += int(dead.sum())
         tr.keep(~dead)
         confirmed = tr.hits >= self.life.min_hit[tr.label]
-        report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate["punish_num"]))
+        report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate.punish_num))
         boxes, vel = self._track_output(report)
         born = tr.kind[report] == UpdateKind.BIRTH
         vel[born] = tr.out_velocity[report[born]]

@@ -6,7 +6,7 @@ import pytest
 
 from bags_data import SPLIT, dataset
 
-from fusion_poly_ros.bags.ablation import EXPERIMENTS, AblationRow, markdown_table, run_ablation
+from fusion_poly_ros.bags.ablation import EXPERIMENTS, EXPERIMENTS_12HZ, AblationRow, markdown_table, run_ablation
 from fusion_poly_ros.bags.baseline import detections_as_tracks
 from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table, load_result
 from fusion_poly_ros.cli import main
@@ -106,3 +106,16 @@ def test_ablation_runs_selected_experiments_on_the_same_bags(tmp_path):
     assert (tmp_path / "Exp4" / "eval" / SUMMARY_JSON).is_file()
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved[1]["switches"] == {"use_async": True, "facm": False, "fate": False, "gaam": False}
+
+
+def test_12_hz_experiments_replay_the_12_hz_bags_with_and_without_the_motion_update(tmp_path):
+    exp8, exp9 = EXPERIMENTS_12HZ
+    assert (exp8.name, exp8.camera_hz, exp8.camera_update) == ("Exp8", 12, True)
+    assert (exp9.name, exp9.camera_hz, exp9.camera_update) == ("Exp9", 12, False)
+    assert exp8.switches == next(e for e in EXPERIMENTS if e.name == "Exp7").switches
+    assert exp8.config(default_config()).fate.camera_motion_update is True
+    assert exp9.config(default_config()).fate.camera_motion_update is False
+    assert exp8.label == "Exp8 (12 Hz 2D, 2D motion update)" and EXPERIMENTS[7].label == "Exp7"
+    with pytest.raises(UserError, match="bags-12hz"):
+        run_ablation(tmp_path, VERSION, SPLIT, [tmp_path], tmp_path, default_config(), experiments=[exp8],
+                     progress=False)

@@ -2,6 +2,7 @@
 import filecmp
 import json
 from collections import Counter, defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CAMERAS, CLASS_INDEX, CLASSES
 from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes.formats import MID_SUFFIX, load_detections_2d, load_detections_3d
-from fusion_poly_ros.nuscenes.synth import DETECTIONS_2D, DETECTIONS_3D, VERSION, generate
+from fusion_poly_ros.nuscenes.synth import DETECTIONS_2D, DETECTIONS_2D_12HZ, DETECTIONS_3D, VERSION, generate
 from fusion_poly_ros.nuscenes.tables import load_tables
 
 SEED = 5
@@ -247,3 +248,25 @@ def test_cli_synth_command(tmp_path, capsys):
     assert "wrote 1 scenes" in capsys.readouterr().out
     assert (tmp_path / "ds" / VERSION / "sample_data.json").is_file()
     assert main(["synth", "--out", str(tmp_path / "ds"), "--scenes", "500"]) == 2
+
+
+def test_camera_rate_12_adds_every_image_and_keeps_the_4_hz_files(root, tables, tmp_path):
+    generate(tmp_path, scenes=2, seed=SEED, camera_rate=12)
+    files = all_files(root)
+    assert all_files(tmp_path) == sorted(files + [Path(DETECTIONS_2D_12HZ)])
+    match, mismatch, errors = filecmp.cmpfiles(root, tmp_path, [str(f) for f in files], shallow=False)
+    assert mismatch == [] and errors == []                     # the 4 Hz stream does not depend on the rate
+    fast = load_detections_2d(tmp_path / DETECTIONS_2D_12HZ, cameras=tables.camera_tokens())
+    slow = load_detections_2d(root / DETECTIONS_2D, cameras=tables.camera_tokens())
+    assert fast.fmt == "eagermot" and not fast.dropped
+    images = [r for r in json.loads((root / VERSION / "sample_data.json").read_text())
+              if r["filename"].split("/")[1].startswith("CAM_")]
+    by_token = {f.sample_data_token: f for f in fast.frames}
+    assert len(fast.frames) == len(by_token) == len(images)    # every camera image exactly once
+    for f in slow.frames:                                      # the 4 Hz images carry the same detections
+        g = by_token[f.sample_data_token]
+        a, b = np.lexsort(f.dets.boxes.T), np.lexsort(g.dets.boxes.T)
+        np.testing.assert_array_equal(g.dets.boxes[b], f.dets.boxes[a])
+        np.testing.assert_array_equal(g.dets.score[b], f.dets.score[a])
+    with pytest.raises(UserError, match="camera-rate"):
+        generate(tmp_path / "bad", scenes=1, camera_rate=10)

@@ -1,4 +1,6 @@
-"""The paper's ablation (Exp0..Exp7: async data, FACM, FATE, GAAM on/off) on the same bags, as a markdown table."""
+"""The paper's ablation (Exp0..Exp7: async data, FACM, FATE, GAAM on/off) on the same bags, as a markdown table,
+and with 12 Hz bags of the same scenes Exp8 / Exp9: every camera image, with and without the image-plane motion
+update."""
 from __future__ import annotations
 
 import json
@@ -6,7 +8,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from fusion_poly_ros.core.config import TrackerConfig
+import numpy as np
+
+from fusion_poly_ros.core.config import TrackerConfig, from_dict
+from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes.formats import write_submission
 
 from .bagio import find_bags
@@ -23,10 +28,28 @@ class Experiment:
     facm: bool
     fate: bool
     gaam: bool
+    camera_hz: int = 4                    # 12: replays the 12 Hz bags
+    camera_update: bool | None = None     # fate.camera_motion_update (None: as in the config)
 
     @property
     def switches(self) -> dict[str, bool]:
         return {k: getattr(self, k) for k in SWITCHES}
+
+    @property
+    def label(self) -> str:
+        """The table's index cell: the name, with the camera stream and the motion update where set."""
+        if self.camera_update is None and self.camera_hz == 4:
+            return self.name
+        update = "" if self.camera_update is None else (", 2D motion update" if self.camera_update else ", no 2D update")
+        return f"{self.name} ({self.camera_hz} Hz 2D{update})"
+
+    def config(self, base: TrackerConfig) -> TrackerConfig:
+        cfg = base.with_switches(**self.switches)
+        if self.camera_update is None:
+            return cfg
+        raw = cfg.raw
+        raw["fate"]["camera_motion_update"] = self.camera_update
+        return from_dict(raw, cfg.source)
 
 
 # The switch table of the paper's ablation (Table "Ablation experiment of Fusion-Poly on nuScenes val set").
@@ -39,6 +62,11 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("Exp5", True, True, False, False),
     Experiment("Exp6", True, True, True, False),
     Experiment("Exp7", True, True, True, True),
+)
+# The same full configuration on the 12 Hz camera stream (run when 12 Hz bags are given).
+EXPERIMENTS_12HZ: tuple[Experiment, ...] = (
+    Experiment("Exp8", True, True, True, True, camera_hz=12, camera_update=True),
+    Experiment("Exp9", True, True, True, True, camera_hz=12, camera_update=False),
 )
 
 
@@ -54,15 +82,24 @@ def _eval_job(args: tuple) -> EvalResult:
 
 
 def run_ablation(dataroot: str | Path, version: str, split: str, bags: Sequence[str | Path], out_dir: str | Path,
-                 config: TrackerConfig, jobs: int = 1, experiments: Sequence[Experiment] = EXPERIMENTS,
-                 progress: bool = True) -> list[AblationRow]:
-    """Replay the bags once per experiment, evaluate each with the devkit, write ablation.md and .json."""
-    paths = find_bags(bags)
+                 config: TrackerConfig, jobs: int = 1, experiments: Sequence[Experiment] | None = None,
+                 progress: bool = True, bags_12hz: Sequence[str | Path] | None = None) -> list[AblationRow]:
+    """Replay the bags once per experiment, evaluate each with the devkit, write ablation.md and .json.
+
+    experiments: default Exp0..Exp7, and Exp8, Exp9 when `bags_12hz` (12 Hz bags of the same scenes) is given.
+    """
+    if experiments is None:
+        experiments = EXPERIMENTS + (EXPERIMENTS_12HZ if bags_12hz else ())
+    twelve = any(e.camera_hz == 12 for e in experiments)
+    if twelve and not bags_12hz:
+        raise UserError("the 12 Hz experiments need --bags-12hz")
+    streams = {4: find_bags(bags), **({12: find_bags(bags_12hz)} if twelve else {})}
     out = Path(out_dir)
     settings = ReplaySettings()
-    args = [(str(b), config.with_switches(**e.switches), settings) for e in experiments for b in paths]
+    args = [(str(b), e.config(config), settings) for e in experiments for b in streams[e.camera_hz]]
     replays = run_jobs(replay_job, args, jobs, progress, "ablation replay")
-    chunks = [replays[i * len(paths):(i + 1) * len(paths)] for i in range(len(experiments))]
+    ends = np.cumsum([0] + [len(streams[e.camera_hz]) for e in experiments])
+    chunks = [replays[a:b] for a, b in zip(ends[:-1], ends[1:])]
     per_exp = [ReplayResult(c, submission_results(c)) for c in chunks]
     eval_args = []
     for e, r in zip(experiments, per_exp):
@@ -73,7 +110,8 @@ def run_ablation(dataroot: str | Path, version: str, split: str, bags: Sequence[
             for e, r, ev in zip(experiments, per_exp, evals)]
     (out / "ablation.md").write_text(markdown_table(rows) + "\n")
     (out / "ablation.json").write_text(json.dumps(
-        [{"name": r.experiment.name, "switches": r.experiment.switches, "metrics": r.metrics, "ticks": r.ticks}
+        [{"name": r.experiment.name, "switches": r.experiment.switches, "camera_hz": r.experiment.camera_hz,
+          "camera_update": r.experiment.camera_update, "metrics": r.metrics, "ticks": r.ticks}
          for r in rows], indent=2))
     return rows
 
@@ -85,7 +123,7 @@ def markdown_table(rows: Sequence[AblationRow]) -> str:
     for r in rows:
         m = r.metrics
         marks = ["✓" if v else "–" for v in r.experiment.switches.values()]
-        cells = [r.experiment.name, *marks, f"{100 * m['amota']:.1f}", f"{m['amotp']:.3f}", f"{100 * m['mota']:.1f}",
+        cells = [r.experiment.label, *marks, f"{100 * m['amota']:.1f}", f"{m['amotp']:.3f}", f"{100 * m['mota']:.1f}",
                  f"{int(m['ids'])}", f"{int(m['fp'])}", f"{int(m['fn'])}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 
 NAME = "ablation"
-HELP = "run the paper's ablation Exp0..Exp7 (async data, FACM, FATE, GAAM) on bags; write a markdown table"
+HELP = ("run the paper's ablation Exp0..Exp7 (async data, FACM, FATE, GAAM) on bags, and Exp8/Exp9 (12 Hz camera "
+        "stream with and without the 2D motion update) with --bags-12hz; write a markdown table")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -12,6 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
     parser.add_argument("--split", default="val", help="evaluation split (default: val)")
     parser.add_argument("--bags", required=True, nargs="+", help="bags or directories of bags (from `convert`)")
+    parser.add_argument("--bags-12hz", nargs="+", default=None,
+                        help="12 Hz bags of the same scenes (from `synth --camera-rate 12`): adds Exp8 and Exp9")
     parser.add_argument("--out", required=True, help="output directory: ablation.md, ablation.json, ExpN/")
     parser.add_argument("--config", default=None, help="tracker YAML whose switches are varied "
                                                        "(default: config/nuscenes.yaml)")
@@ -24,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.ablation import run_ablation, markdown_table
     from fusion_poly_ros.bags.replay import tracker_config
     rows = run_ablation(args.dataroot, args.version, args.split, args.bags, args.out,
-                        tracker_config(args.config), jobs=args.jobs)
+                        tracker_config(args.config), jobs=args.jobs, bags_12hz=args.bags_12hz)
     print(markdown_table(rows))
     print(f"ablation: wrote {Path(args.out) / 'ablation.md'}")
     return 0

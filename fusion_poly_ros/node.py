@@ -18,6 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import sys  # noqa: E402  (imports after the environment set-up above)
+import threading  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 from typing import Any, Callable, Sequence  # noqa: E402
@@ -28,11 +29,13 @@ from geometry_msgs.msg import TransformStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CameraInfo, PointCloud2  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from msg_adapters import topics as default_topics  # noqa: E402
@@ -45,11 +48,13 @@ from msg_adapters.markers import MarkerPublisherState  # noqa: E402
 from msg_adapters.tracks import encode_tracks  # noqa: E402
 from msg_adapters.vision import encode_tracks_detection3d_array, has_vision_msgs  # noqa: E402
 
+from fusion_poly_ros.bags.layout import GT_TOPIC, SAMPLE_TOKEN_TOPIC  # noqa: E402
 from fusion_poly_ros.core.config import ConfigError  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
-from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
-                                              StatusEntry, drop_status, flatten_counts, input_status,
+from fusion_poly_ros.node_diagnostics import (ERROR, WARN, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
+                                              StatusEntry, drop_status, flatten_counts, fmt, input_status,
                                               tick_status)
+from fusion_poly_ros.node_guard import ERROR as LOG_ERROR, WARN as LOG_WARN, TickWatch, log_safely  # noqa: E402
 from fusion_poly_ros.node_settings import PARAMETERS, NodeSettings, SettingsError, settings_from_values  # noqa: E402
 from fusion_poly_ros.pipeline import Pipeline, TrackedTick, decode_error_key, load_tracker_config  # noqa: E402
 
@@ -73,6 +78,10 @@ class FusionPolyNode(Node):
         self.throttle = LogThrottle(s.log_throttle)
         self.last_tracks = Tracks.empty()
         self._previous_drops: dict[str, int] = {}
+        self.watch = TickWatch(s.tick_budget)
+        self._busy = threading.Lock()             # held by every input and timer callback, not by /diagnostics
+        self._last_entries: list[StatusEntry] = []
+        self._overruns_reported = 0
         self._create_io()
         self.get_logger().info(
             f"tracking {len(s.cameras)} cameras ({', '.join(s.cameras)}), config {self.pipeline.tracker.cfg.source}, "
@@ -119,27 +128,49 @@ class FusionPolyNode(Node):
         if has_vision_msgs(self.types):          # a full ROS install: also offer vision_msgs/Detection3DArray
             self.vision_pub = self.create_publisher(self.types.get("vision_msgs/msg/Detection3DArray"),
                                                     default_topics.TRACKS_VISION, outputs)
+        # bag-only topics, subscribed so that players waiting for subscribers (play --wait-for-subscribers) start
+        for topic, msg_type in ((SAMPLE_TOKEN_TOPIC, String), (GT_TOPIC, PointCloud2)):
+            self._subscribe(msg_type, topic, inputs, lambda msg: None, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
-        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics), clock=steady)
+        # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
+        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics, busy=False),
+                          clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
 
-    def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None]) -> None:
+    def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None],
+                   raw: bool = False) -> None:
         meter = self.meters.setdefault(self.resolve_topic_name(topic), RateMeter())
 
         def on_message(msg: Any) -> None:
             meter.tick(time.monotonic())
             callback(msg)
 
-        self.create_subscription(msg_type, topic, self._guard(topic, on_message), qos)
+        self.create_subscription(msg_type, topic, self._guard(topic, on_message), qos, raw=raw)
 
-    def _guard(self, where: str, fn: Callable[..., None]) -> Callable[..., None]:
-        """Callbacks never raise: an unexpected exception is counted, logged (throttled) and swallowed."""
+    def _guard(self, where: str, fn: Callable[..., None], busy: bool = True) -> Callable[..., None]:
+        """Callbacks never raise: an unexpected exception is counted, logged (throttled) and swallowed; and
+        should counting or logging it fail too, that is swallowed as well (on stderr if at all possible).
+        A `busy` callback (inputs, the poll timer) holds the node's state lock and is timed against the budget."""
         def guarded(*args: Any) -> None:
+            if busy:
+                with self._busy:
+                    self.watch.start()
+                    try:
+                        run(*args)
+                    finally:
+                        self.watch.stop()
+            else:
+                run(*args)
+
+        def run(*args: Any) -> None:
             try:
                 fn(*args)
             except Exception as exc:  # noqa: BLE001 - the node must survive any input
-                self._bad(f"internal_error.{where}", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}",
-                          error=True)
+                try:
+                    self._bad(f"internal_error.{where}", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}",
+                              error=True)
+                except Exception as inner:  # noqa: BLE001 - the guard itself must never take the node down
+                    log_safely(None, LOG_ERROR, f"{where}: {exc!r}; counting it failed: {inner!r}")   # to stderr
         return guarded
 
     # ------------------------------------------------------------------ input callbacks: decode, then the pipeline
@@ -218,8 +249,7 @@ class FusionPolyNode(Node):
         if suppressed is None:
             return
         more = f" (+{suppressed} similar since last report)" if suppressed else ""
-        logger = self.get_logger()
-        (logger.error if error else logger.warning)(f"{text}{more}")
+        log_safely(self.get_logger(), LOG_ERROR if error else LOG_WARN, f"{text}{more}")
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> list[StatusEntry]:
@@ -243,13 +273,38 @@ class FusionPolyNode(Node):
         return self.pipeline.drop_counts()
 
     def publish_diagnostics(self) -> None:
+        """Publish /diagnostics; while a callback holds the state (a long tick), the last statuses with the
+        running tick's time instead of waiting for it."""
+        if self._busy.acquire(blocking=False):
+            try:
+                self._last_entries = self.diagnostics()
+            finally:
+                self._busy.release()
+        entries = [StatusEntry(e.name, e.level, e.message, dict(e.values)) for e in self._last_entries]
+        self._add_watch(entries)
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        for e in self.diagnostics():
+        for e in entries:
             msg.status.append(DiagnosticStatus(
                 level=bytes([e.level]), name=e.name, message=e.message, hardware_id=self.get_fully_qualified_name(),
                 values=[KeyValue(key=k, value=v) for k, v in e.values.items()]))
         self.diagnostics_pub.publish(msg)
+
+    def _add_watch(self, entries: list[StatusEntry]) -> None:
+        """Tick budget figures into the ticks status; WARN while a tick runs over budget or overran since the
+        last report."""
+        snap = self.watch.snapshot()
+        ticks = next((e for e in entries if e.name.endswith(": ticks")), None)
+        if ticks is None:
+            return
+        ticks.values.update({k: fmt(v) for k, v in snap.items()})
+        budget, running = snap["tick_budget_ms"], snap["tick_running_ms"]
+        if running > budget:
+            ticks.level, ticks.message = WARN, f"a tick has been running for {running:.0f} ms (budget {budget:.0f} ms)"
+        elif snap["tick_overruns"] > self._overruns_reported:
+            ticks.level = WARN
+            ticks.message = f"{snap['tick_overruns']} callbacks over the {budget:.0f} ms budget so far"
+            self._overruns_reported = int(snap["tick_overruns"])
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -263,9 +318,10 @@ def _qos(reliability: str, durability: str, depth: int) -> Any:
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script `fusion_poly_node`: spin the node in a SingleThreadedExecutor until Ctrl-C."""
+    """Console script `fusion_poly_node`: spin the node until Ctrl-C or SIGTERM, in two threads (inputs and ticks
+    in one, /diagnostics in the other)."""
     rclpy.init(args=args)
-    node, executor = None, SingleThreadedExecutor()
+    node, executor = None, MultiThreadedExecutor(num_threads=2)
     try:
         node = FusionPolyNode()
         executor.add_node(node)

@@ -47,6 +47,9 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ("poll_period", 0.01, "s (steady clock): period of the timer that emits expired ticks"),
     ("diagnostics_period", 1.0, "s (steady clock): period of /diagnostics"),
     ("log_throttle", 5.0, "s: at most one log line per kind of bad input in this time"),
+    ("limits.max_rows_3d", _D.max_rows_3d, "a 3D table keeps its best-scored rows up to this many (the rest counted)"),
+    ("limits.max_rows_2d", _D.max_rows_2d, "a camera message keeps its best-scored rows up to this many"),
+    ("limits.tick_budget", 0.1, "s: an input callback (decoding + the ticks it completes) longer is an overrun"),
     ("qos.input_depth", 10, "history depth of the detection subscriptions (sensor-data QoS)"),
     ("qos.input_reliability", "best_effort", "detection and odometry subscriptions: best_effort or reliable"),
     ("qos.pose_depth", 100, "history depth of the odometry subscription"),
@@ -77,6 +80,9 @@ class NodeSettings:
     poll_period: float
     diagnostics_period: float
     log_throttle: float
+    max_rows_3d: int
+    max_rows_2d: int
+    tick_budget: float
     input_depth: int
     input_reliability: str
     pose_depth: int
@@ -93,7 +99,7 @@ class NodeSettings:
             cameras=self.cameras, world_frame=self.world_frame, ego_frame=self.ego_frame,
             sync_tolerance=self.sync_tolerance, async_window=self.async_window, max_latency=self.max_latency,
             reset_jump=self.reset_jump, pose_max_extrapolation=self.pose_max_extrapolation,
-            extrinsics=self.extrinsics)
+            extrinsics=self.extrinsics, max_rows_3d=self.max_rows_3d, max_rows_2d=self.max_rows_2d)
 
 
 def settings_from_values(values: dict[str, Any], extrinsics: dict[str, Sequence[float]] | None = None) -> NodeSettings:
@@ -109,8 +115,9 @@ def settings_from_values(values: dict[str, Any], extrinsics: dict[str, Sequence[
         _require(values[name] >= 0, name, "must be >= 0", values[name])
     for name in ("poll_period", "diagnostics_period"):
         _require(values[name] > 0, name, "must be > 0", values[name])
-    for name in ("qos.input_depth", "qos.pose_depth"):
+    for name in ("qos.input_depth", "qos.pose_depth", "limits.max_rows_3d", "limits.max_rows_2d"):
         _require(values[name] >= 1, name, "must be >= 1", values[name])
+    _require(values["limits.tick_budget"] > 0, "limits.tick_budget", "must be > 0", values["limits.tick_budget"])
     _require(values["qos.input_reliability"] in RELIABILITIES, "qos.input_reliability",
              f"must be one of {RELIABILITIES}", values["qos.input_reliability"])
     _require(values["qos.camera_info_durability"] in DURABILITIES, "qos.camera_info_durability",
@@ -127,7 +134,9 @@ def settings_from_values(values: dict[str, Any], extrinsics: dict[str, Sequence[
         max_latency=float(values["buffer.max_latency"]), reset_jump=float(values["buffer.reset_jump"]),
         pose_max_extrapolation=float(values["pose.max_extrapolation"]),
         poll_period=float(values["poll_period"]), diagnostics_period=float(values["diagnostics_period"]),
-        log_throttle=float(values["log_throttle"]), input_depth=int(values["qos.input_depth"]),
+        log_throttle=float(values["log_throttle"]), max_rows_3d=int(values["limits.max_rows_3d"]),
+        max_rows_2d=int(values["limits.max_rows_2d"]), tick_budget=float(values["limits.tick_budget"]),
+        input_depth=int(values["qos.input_depth"]),
         input_reliability=str(values["qos.input_reliability"]), pose_depth=int(values["qos.pose_depth"]),
         camera_info_durability=str(values["qos.camera_info_durability"]),
         extrinsics={cam: _extrinsics_param(cam, v) for cam, v in (extrinsics or {}).items()})

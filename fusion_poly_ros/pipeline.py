@@ -22,12 +22,13 @@ import numpy as np
 from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_config, load_config
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CAMERAS, Detections2D, Detections3D, Tick, Tracks
-from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder
+from fusion_poly_ros.frontend import MAX_ROWS_2D, MAX_ROWS_3D, CameraRegistry, PoseBuffer, TickBuilder
 from fusion_poly_ros.node_diagnostics import flatten_counts
 from fusion_poly_ros.paths import config_path
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer
 
-BUFFER_DROPS = ("late", "duplicate", "superseded", "unknown_source", "bad_stamp", "async_disabled", "forced")
+BUFFER_DROPS = ("late", "duplicate", "superseded", "unknown_source", "bad_stamp", "implausible_stamp", "async_disabled",
+                "forced")
 
 # report(key, text, error): a counted drop or event to log; key names the kind (for throttling)
 Report = Callable[[str, str, bool], None]
@@ -68,6 +69,8 @@ class PipelineSettings:
     reset_jump: float = 1.0             # s: a LiDAR stamp this far back resets buffer and tracker
     pose_max_extrapolation: float = 0.1  # s: ego poses are extrapolated at most this far
     extrinsics: Mapping[str, np.ndarray] = field(default_factory=dict)   # fixed T_ego<-camera per camera
+    max_rows_3d: int = MAX_ROWS_3D      # a 3D table keeps this many best-scored rows (the rest counted)
+    max_rows_2d: int = MAX_ROWS_2D      # a camera message keeps this many
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,7 @@ class Pipeline:
         self.registry = CameraRegistry()
         for cam, matrix in s.extrinsics.items():
             self.registry.set_extrinsics(cam, matrix)
-        self.builder = TickBuilder(self.poses, self.registry, s.world_frame, s.ego_frame)
+        self.builder = TickBuilder(self.poses, self.registry, s.world_frame, s.ego_frame, s.max_rows_3d, s.max_rows_2d)
         self.drops: Counter = Counter()
         self.events: Counter = Counter()          # sync_ticks, async_ticks, tracker_resets
         self._report = report or (lambda key, text, error: None)

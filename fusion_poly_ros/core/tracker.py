@@ -69,12 +69,12 @@ class FusionPolyTracker:
                                                   np.sqrt(f.gamma) * self.params.camera_rel_std,
                                                   f.camera_gate_probability)
         self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
+        self.next_id = 0
         self.reset()
 
     def reset(self) -> None:
-        """Forget all tracks, ids and the clock."""
+        """Forget all tracks and the clock; ids keep counting, so no id is reused by one tracker."""
         self.tracks = TrackState()
-        self.next_id = 0
         self.last_stamp: float | None = None
         self._async_share = 0.0                   # mid frames' worth of async ticks since the last sync tick
         self.last_output = Tracks.empty()
@@ -170,7 +170,7 @@ class FusionPolyTracker:
         sw, p = self.cfg.switches, self.params
         # 3D-2D fusion is pre-processing, not FACM: with every switch off (the paper's baseline) mix rows still
         # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
-        fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
+        fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection, self.stats)
         pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
                                                        self.cfg.association.nms_gate))
         mix = fused.mix
@@ -207,7 +207,7 @@ class FusionPolyTracker:
         idx = np.flatnonzero(free)
         metric = self.params.metric if facm else ("agiou_3d",) * len(CLASSES)
         rows, cols = match_3d(dets, prior_boxes[idx], self.tracks.label[idx], limit, metric,
-                              self.cfg.association.center_gate)
+                              self.cfg.association.center_gate, self.stats)
         return rows, idx[cols]
 
     def _stage_2d(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray], free: np.ndarray,
@@ -218,7 +218,7 @@ class FusionPolyTracker:
         boxes, vel = prior[0][idx], prior[1][idx]
         shift = self.cfg.association.camera_time_shift and not self.cfg.official_compat
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
-                     self.gaam.integer_projection)
+                     self.gaam.integer_projection, self.stats)
         if not len(m.track):
             return
         local = np.unique(m.track)

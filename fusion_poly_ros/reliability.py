@@ -2,18 +2,18 @@
 
 One `fusion_poly_node` subprocess (reliable input QoS, so every message sent is delivered and must be accounted
 for) is fed, in this order:
-  warm-up        nuScenes density (bench_scenes "nuscenes"), 20 Hz LiDAR + 6 cameras at 12 Hz, 3 s;
+  warm-up        nuScenes density (bench.scenes "nuscenes"), 20 Hz LiDAR + 6 cameras at 12 Hz, 3 s;
   camera stops   the same stream for 3 s more without one camera;
   oversized      3D tables of 10 000 and 200 000 rows, a 10 000-row camera table;
   malformed      PointCloud2, Odometry, CameraInfo and extrinsics variants that cannot be decoded or are invalid;
   stamp storm    LiDAR and camera messages stamped 0, negative, int32-max, NaN-free garbage and repeats;
-  3x density     bench_scenes "dense" (~3x the detections) for `load_seconds` at half the nuScenes rates;
+  3x density     bench.scenes "dense" (~3x the detections) for `load_seconds` at half the nuScenes rates;
   player killed  `fusion-poly play` of the repository's sample bag, killed (SIGKILL) mid-bag, then played again
                  with --wait-for-subscribers (which returns at once when the node subscribes to every topic);
   SIGINT         while the node works on a 10 000-row table: it must exit, promptly and with status 0.
 Checked: the node never dies; every message sent arrived (the node's per-topic receive counters) and so went
-through its counted paths; /diagnostics keeps coming (the largest gap is reported, also during the oversized
-tables); resident memory from after the oversized tables to the end.
+through its counted paths; /diagnostics keeps coming (the largest gap between their header stamps is reported,
+also around the oversized tables); resident memory from after the oversized tables to the end.
 """
 from __future__ import annotations
 
@@ -33,9 +33,9 @@ from msg_adapters import (encode_camera_info, encode_detections2d, encode_detect
                           encode_odometry, get_msg_types)
 from msg_adapters import topics as node_topics
 
-from fusion_poly_ros.bench_scenes import SCENARIOS, Scene
+from fusion_poly_ros.bench.node import EGO, T0, WORLD, Bench, Outgoing, _diagnostic_values, build_stream
+from fusion_poly_ros.bench.scenes import SCENARIOS, Scene
 from fusion_poly_ros.core.types import Detections2D, Detections3D
-from fusion_poly_ros.node_bench import EGO, T0, WORLD, Bench, Outgoing, _diagnostic_values, build_stream
 from fusion_poly_ros.tools.common import ros_session
 
 REPO_BAG = Path(__file__).resolve().parent.parent / "bags" / "scene-0003"
@@ -54,7 +54,7 @@ class SuiteReport:
     drops: dict[str, int] = field(default_factory=dict)         # the node's drop counters at the end
     ticks: dict[str, str] = field(default_factory=dict)         # the node's tick status at the end
     rss_mb: list[tuple[str, float]] = field(default_factory=list)
-    diag_gap_s: float = math.nan                                # largest gap between /diagnostics messages
+    diag_gap_s: float = math.nan                                # largest gap between /diagnostics stamps
     diag_gap_oversized_s: float = math.nan
     p99_dense_ms: float = math.nan
     play_wait_s: float = math.nan                               # play --wait-for-subscribers start-up
@@ -85,9 +85,10 @@ class Suite:
         self.scene = Scene(SCENARIOS["nuscenes"], seed=0)
         self.bench = Bench(node, self.stream, markers=False)
         self._deepen_publishers(node)
-        self.diag_times: list[float] = []
+        self.diag_times: list[float] = []         # header stamps: when the node published (this process may lag)
         self.bench.node.create_subscription(
-            _diag_type(), "/diagnostics", lambda _: self.diag_times.append(time.monotonic()), 100)
+            _diag_type(), "/diagnostics",
+            lambda msg: self.diag_times.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec), 1000)
         self.stamp = T0 + 6.2                 # next stamp for the hand-made phases
 
     def _deepen_publishers(self, node: Any) -> None:

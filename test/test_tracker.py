@@ -93,6 +93,9 @@ def test_async_ticks_are_ignored_when_switched_off():
 
 def test_camera_motion_update_is_a_switch_off_in_the_shipped_config():
     ticks = _scene(with_async=True)
+    seen = _truth(0.25)
+    seen[1, 1] += 0.3                                                       # the images see the pedestrian 0.3 m left
+    ticks[1] = async_tick(0.25, seen, LABELS)
     trk, off = _run(ticks)
     assert trk.stats["camera_motion_updates_skipped"] == 18 and "camera_motion_updates" not in trk.stats
     raw = default_config().raw
@@ -101,7 +104,8 @@ def test_camera_motion_update_is_a_switch_off_in_the_shipped_config():
     assert trk.stats["camera_motion_updates"] > 0 and "camera_motion_updates_skipped" not in trk.stats
     assert ticks[1].stamp == 0.25 and not ticks[1].sync                    # the first async tick
     np.testing.assert_array_equal(on[0].boxes, off[0].boxes)
-    assert np.abs(on[1].boxes[:, :3] - off[1].boxes[:, :3]).max() > 0.01   # the 2D centres moved the tracks
+    moved = on[1].boxes[:, :3] - off[1].boxes[:, :3]                       # the 2D boxes moved the tracks
+    assert 0.01 < moved[1, 1] < 0.3 and np.abs(moved[[0, 2]]).max() < 1e-6
 
 
 # ------------------------------------------------------------------ determinism and reset

@@ -79,6 +79,7 @@ class Switches:
 @dataclass(frozen=True)
 class Timing:
     q_reference_dt: float = _number(0, 10, above=True)    # s
+    async_reference_dt: float = _number(0, 10, above=True)   # s: the official mid-frame step (fate.py)
     max_dt: float = _number(0, 60, above=True)            # s
     compat_dt_async: float = _number(0, 10, above=True)   # s
     compat_dt_sync: float = _number(0, 10, above=True)    # s
@@ -110,7 +111,8 @@ class Association:
 class Fate:
     camera_motion_update: bool = _flag()
     gamma: float = _number(1, 1e15)
-    camera_center_std_px: float = _number(0, 1000, above=True)
+    camera_pixel_std: float = _number(0, 1000, above=True)       # px
+    camera_gate_probability: float = _number(0, 1, above=True)
     punish_num: int = _count(0, 1000)
 
 
@@ -145,6 +147,7 @@ class ClassParams:
     max_age: np.ndarray = _count(1, 10000)
     min_hit: np.ndarray = _count(1, 1000)
     score_decay: np.ndarray = _number(0, 1)
+    camera_rel_std: np.ndarray = _number(0, 10)           # image-plane update: bound std per px of box extent
 
 
 SECTIONS: dict[str, type] = {"switches": Switches, "timing": Timing, "gaam": GaamSettings,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -19,12 +19,14 @@ from fusion_poly_ros.core.config import ConfigError, TrackerConfig, default_conf
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CAMERAS, Tracks
 from fusion_poly_ros.errors import UserError
+from fusion_poly_ros.faults import SensorFaults
 from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder
 from fusion_poly_ros.nuscenes.formats import tracking_records, write_submission
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer
 
 from . import layout
 from .bagio import BagMessage, ReadMessage, find_bags, read_messages, rosbags_types, write_mcap
+from .faults import apply_faults
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,8 @@ class ReplaySettings:
     buffer: Mapping[str, float] = field(default_factory=dict)   # TimestampBuffer keyword arguments
     max_pose_extrapolation: float = 0.1
     keep_ticks: bool = False
+    faults: SensorFaults = SensorFaults()                       # applied to the bag's messages (robustness)
+    fault_seed: int = 0
 
 
 @dataclass
@@ -218,6 +222,8 @@ def replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings 
 def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings) -> BagResult:
     t0 = time.perf_counter()
     messages = list(read_messages(bag))
+    if settings.faults != SensorFaults():
+        messages = apply_faults(messages, settings.faults, settings.fault_seed, str(bag))
     cameras = [c for c in CAMERAS if any(m.topic == layout.camera_topic(c, "detections_2d") for m in messages)]
     topics = _Topics(CAMERAS)
     messages.sort(key=lambda m: (m.log_time, topics.rank.get(m.topic, 99)))
@@ -248,7 +254,7 @@ def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | P
     bags = find_bags(paths)
     settings = settings or ReplaySettings()
     if out_bag is not None and not settings.keep_ticks:
-        settings = ReplaySettings(settings.buffer, settings.max_pose_extrapolation, keep_ticks=True)
+        settings = replace(settings, keep_ticks=True)
     results = run_jobs(replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
     replay = ReplayResult(results, submission_results(results))
     if out is not None:

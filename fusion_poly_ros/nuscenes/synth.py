@@ -16,12 +16,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from fusion_poly_ros.core.geometry import corners
 from fusion_poly_ros.core.projection import camera_points, project_boxes
 from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D
 from fusion_poly_ros.errors import UserError
+from fusion_poly_ros.faults import SensorFaults
 
 from .formats import MID_SUFFIX, Frame2D, detection_records, write_fusion_poly_2d, write_submission
 from .geometry import invert_rigid, pose_matrix, yaw_quaternion
@@ -62,6 +64,7 @@ class _Tables:
     """Table records being collected, and the detections."""
 
     seed: int
+    faults: SensorFaults = field(default_factory=SensorFaults)
     rows: dict[str, list] = field(default_factory=lambda: {name: [] for name in _TABLE_NAMES})
     results_3d: dict[str, list] = field(default_factory=dict)
     frames_2d: list = field(default_factory=list)
@@ -78,14 +81,20 @@ _TABLE_NAMES = ("attribute", "calibrated_sensor", "category", "ego_pose", "insta
                 "sample_annotation", "sample_data", "scene", "sensor", "visibility")
 
 
-def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = False) -> SynthSummary:
-    """Write a synthetic dataset of `scenes` val-named scenes under `out` (see the module docstring)."""
+def generate(out: str | Path, scenes: int = 3, seed: int = 0, progress: bool = False,
+             faults: SensorFaults | None = None) -> SynthSummary:
+    """Write a synthetic dataset of `scenes` val-named scenes under `out` (see the module docstring).
+
+    `faults` (sensor faults: wrong extrinsics in the tables, dead cameras, no 2D) leave every other draw as
+    without them, so the same seed gives the same world and detections."""
     names = split_scene_names("val", VERSION)
     if not 1 <= scenes <= len(names):
         raise UserError(f"--scenes must be between 1 and {len(names)} (the number of val scenes), got {scenes}")
     out = Path(out)
     _check_target(out)
-    tables = _Tables(seed)
+    faults = SensorFaults() if faults is None else faults
+    faults.check(CAMERAS)
+    tables = _Tables(seed, faults)
     _static_tables(tables)
     for i in tqdm(range(scenes), desc="synth scenes", disable=not progress, file=sys.stderr):
         _scene(tables, i, names[i])
@@ -192,6 +201,9 @@ def _calibrated_sensor(t: _Tables, i: int, channel: str) -> str:
     else:
         cal = CAMERA_RIG[channel]
         trans, rot, K = cal.translation, cal.rotation, cal.intrinsic.tolist()
+        if t.faults.miscalibrated:
+            m = t.faults.perturb(pose_matrix(cal.translation, cal.rotation), t.seed, i, channel)
+            trans, rot = m[:3, 3].tolist(), Rotation.from_matrix(m[:3, :3]).as_quat()[[3, 0, 1, 2]].tolist()
     return t.add("calibrated_sensor", token=t.token("calib", i, channel), sensor_token=t.token("sensor", channel),
                  translation=list(trans), rotation=list(rot), camera_intrinsic=K)
 
@@ -347,13 +359,15 @@ def _detections_2d(t: _Tables, ctx: _SceneCtx, rng: np.random.Generator, ann: _A
             present = ann.mask[k - 1] & ann.mask[k]
             for cam in CAMERAS:
                 j = int(ctx.times.cameras[cam].mid_index[k])
-                if j >= 0:
-                    t.frames_2d.append(_image(ctx, rng, cam, j, present, visible, tok + MID_SUFFIX, tok,
-                                              cam_tokens[cam][j]))
+                if j >= 0:               # drawn even for a dead camera: the other draws stay the same
+                    frame = _image(ctx, rng, cam, j, present, visible, tok + MID_SUFFIX, tok, cam_tokens[cam][j])
+                    if t.faults.delivers(cam):
+                        t.frames_2d.append(frame)
         for cam in CAMERAS:
             j = int(ctx.times.cameras[cam].key_index[k])
-            t.frames_2d.append(_image(ctx, rng, cam, j, ann.mask[k], ann.snapshots[k].visible, tok, tok,
-                                      cam_tokens[cam][j]))
+            frame = _image(ctx, rng, cam, j, ann.mask[k], ann.snapshots[k].visible, tok, tok, cam_tokens[cam][j])
+            if t.faults.delivers(cam):
+                t.frames_2d.append(frame)
 
 
 def _image(ctx: _SceneCtx, rng: np.random.Generator, cam: str, j: int, present: np.ndarray, visible: np.ndarray,

@@ -1,0 +1,86 @@
+"""Robustness table: the same bags replayed under sensor faults (no 2D, a dead camera, wrong extrinsics),
+each evaluated with the devkit, as a markdown table of per-class AMOTA and the loss against nominal."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from fusion_poly_ros.core.config import TrackerConfig
+from fusion_poly_ros.core.types import CLASSES
+from fusion_poly_ros.faults import SensorFaults
+from fusion_poly_ros.nuscenes.formats import write_submission
+
+from .bagio import find_bags
+from .evaluate import EvalResult, evaluate
+from .replay import ReplayResult, ReplaySettings, replay_job, run_jobs, submission_results
+
+DEG = 3.141592653589793 / 180.0
+
+
+@dataclass(frozen=True)
+class Condition:
+    name: str            # directory name
+    label: str           # table row
+    faults: SensorFaults
+
+
+def conditions(dead_camera: str = "CAM_FRONT") -> tuple[Condition, ...]:
+    """The rows of issue 8's table: nominal, no 2D, one camera dead, extrinsics off by 1 deg / 3 deg / 0.1 rad."""
+    return (
+        Condition("nominal", "nominal", SensorFaults()),
+        Condition("no_2d", "no 2D detections", SensorFaults(no_2d=True)),
+        Condition("dead_camera", f"{dead_camera} dead", SensorFaults(drop_cameras=(dead_camera,))),
+        Condition("extrinsic_1deg", "extrinsics N(0, 1°), N(0, 5 cm)", SensorFaults(1 * DEG, 0.05)),
+        Condition("extrinsic_3deg", "extrinsics N(0, 3°), N(0, 10 cm)", SensorFaults(3 * DEG, 0.10)),
+        Condition("extrinsic_0.1rad", "extrinsics N(0, 0.1 rad), N(0, 10 cm)", SensorFaults(0.1, 0.10)),
+    )
+
+
+@dataclass(frozen=True)
+class RobustnessRow:
+    condition: Condition
+    amota: float
+    per_class: dict[str, float]      # class -> AMOTA (NaN: class absent)
+
+
+def _eval_job(args: tuple) -> EvalResult:
+    return evaluate(*args)
+
+
+def run_robustness(dataroot: str | Path, version: str, split: str, bags: Sequence[str | Path], out_dir: str | Path,
+                   config: TrackerConfig, jobs: int = 1, seed: int = 0, rows: Sequence[Condition] | None = None,
+                   progress: bool = True) -> list[RobustnessRow]:
+    """Replay the bags once per condition, evaluate each, write robustness.md and robustness.json."""
+    paths = find_bags(bags)
+    rows = conditions() if rows is None else tuple(rows)
+    out = Path(out_dir)
+    args = [(str(b), config, ReplaySettings(faults=c.faults, fault_seed=seed)) for c in rows for b in paths]
+    replays = run_jobs(replay_job, args, jobs, progress, "robustness replay")
+    eval_args = []
+    for i, c in enumerate(rows):
+        chunk = replays[i * len(paths):(i + 1) * len(paths)]
+        write_submission(out / c.name / "results.json", ReplayResult(chunk, submission_results(chunk)).results)
+        eval_args.append((out / c.name / "results.json", dataroot, version, split, out / c.name / "eval"))
+    evals = run_jobs(_eval_job, eval_args, jobs, progress, "robustness eval", "eval")
+    table = [RobustnessRow(c, ev.overall["amota"], {k: ev.per_class.get(k, {}).get("amota", float("nan"))
+                                                    for k in CLASSES}) for c, ev in zip(rows, evals)]
+    (out / "robustness.md").write_text(markdown_table(table) + "\n")
+    (out / "robustness.json").write_text(json.dumps(
+        [{"name": r.condition.name, "label": r.condition.label, "amota": r.amota, "per_class": r.per_class,
+          "faults": vars(r.condition.faults)} for r in table], indent=2))
+    return table
+
+
+def markdown_table(rows: Sequence[RobustnessRow]) -> str:
+    """AMOTA, loss in % against the first row, and per-class AMOTA (all x 100 except the loss)."""
+    head = ["input", "AMOTA", "loss"] + list(CLASSES)
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
+    ref = rows[0].amota if rows else 0.0
+    for r in rows:
+        loss = "" if r is rows[0] else f"{100 * (ref - r.amota) / ref:+.1f} %" if ref else "–"
+        cells = [r.condition.label, f"{100 * r.amota:.1f}", loss or "–"]
+        cells += ["–" if v != v else f"{100 * v:.1f}" for v in (r.per_class[k] for k in CLASSES)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -9,6 +9,8 @@ switches:                  # the paper's ablation, Exp0..Exp7
   facm: true               # three-stage frequency-aware cascade; off = one stage over all 3D detections
   fate: true               # score-based lifecycle (sigma, alpha, beta, theta_del); off = count-based (Poly-MOT)
   gaam: true               # geometry-aware alignment of mixed 3D+2D detections
+  coverage: true           # a box no delivering camera can see is judged as LiDAR-only (*_uncovered below);
+                           # off = the official rule: a missing 2D partner always counts against it
 
 timing:
   q_reference_dt: 0.5      # Q is defined per 0.5 s keyframe step; with real dt it is scaled by dt / 0.5
@@ -41,6 +43,21 @@ baseline:                  # used when switches.fate is false: count-based lifec
   max_age: 6               # missed sync ticks before deletion
   min_hit: 1
 
+camera_health:             # online extrinsic correction and exclusion per camera (core/camera_health.py)
+  enabled: true
+  window: 300              # newest (track projection, 2D box) pairs kept per camera
+  min_pairs: 20            # pairs before a rotation correction is fitted
+  min_score: 0.5           # pairs only from tracks updated by LiDAR at the tick, with at least this score
+  match_iou: 0.3           # IoU of a pair at the coarse offset
+  search_px: 300.0         # coarse offset search range per axis (0.1 rad is about 125 px)
+  bin_px: 24.0             # coarse offset vote bin
+  fit_px: 8.0              # median residual (px) under which a fitted correction is applied
+  exclude_px: 20.0         # median residual (px) above which the camera is left out (its area uncovered)
+  min_match_rate: 0.2      # ... or when it matches fewer than this share of the tracks it should see
+  rate_ticks: 10           # sync ticks over which that share is taken (once it should have seen 10 tracks)
+  min_correction_deg: 0.15 # smaller fitted corrections are not applied (state ok)
+  max_correction_deg: 12.0 # larger ones are not trusted
+
 classes:
   bicycle:
     motion_model: BICYCLE
@@ -62,6 +79,9 @@ classes:
     max_age: 100           # missed sync ticks
     min_hit: 1
     score_decay: 0.24      # baseline (fate off): score -= score_decay per missed tick
+    sf_thre_3d_uncovered: 0.15   # pure-3D score filter where no delivering camera covers the box
+    sigma_sync_uncovered: 0.1   # score decay at sync ticks of uncovered tracks (none at async ticks)
+    theta_del_uncovered: 0.05   # theta_del of uncovered tracks
   bus:
     motion_model: CTRV
     sf_thre_3d: 0.25
@@ -82,6 +102,9 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.24
+    sf_thre_3d_uncovered: 0.15
+    sigma_sync_uncovered: 0.7
+    theta_del_uncovered: 0.05
   car:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -102,6 +125,9 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.26
+    sf_thre_3d_uncovered: 0.15
+    sigma_sync_uncovered: 0.45
+    theta_del_uncovered: 0.07
   motorcycle:
     motion_model: BICYCLE
     sf_thre_3d: 0.3
@@ -122,6 +148,9 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.28
+    sf_thre_3d_uncovered: 0.15
+    sigma_sync_uncovered: 0.7
+    theta_del_uncovered: 0.03
   pedestrian:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -142,6 +171,9 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.18
+    sf_thre_3d_uncovered: 0.15
+    sigma_sync_uncovered: 0.75
+    theta_del_uncovered: 0.15
   trailer:
     motion_model: CV
     sf_thre_3d: 0.0
@@ -162,6 +194,9 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.22
+    sf_thre_3d_uncovered: 0.0
+    sigma_sync_uncovered: 0.65
+    theta_del_uncovered: 0.01
   truck:
     motion_model: CTRV
     sf_thre_3d: 0.3
@@ -182,3 +217,6 @@ classes:
     max_age: 100
     min_hit: 1
     score_decay: 0.28
+    sf_thre_3d_uncovered: 0.15
+    sigma_sync_uncovered: 0.2
+    theta_del_uncovered: 0.05

@@ -55,8 +55,8 @@ from fusion_poly_ros.core.tracker import FusionPolyTracker  # noqa: E402
 from fusion_poly_ros.core.types import CAMERAS, CLASSES, Detections2D, Detections3D, Tracks  # noqa: E402
 from fusion_poly_ros.frontend import CameraRegistry, PoseBuffer, TickBuilder  # noqa: E402
 from fusion_poly_ros.node_diagnostics import (ERROR, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
-                                              StatusEntry, drop_status, flatten_counts, input_status,
-                                              tick_status)
+                                              StatusEntry, camera_statuses, drop_status, flatten_counts,
+                                              input_status, tick_status)
 from fusion_poly_ros.paths import config_path  # noqa: E402
 from fusion_poly_ros.sync import LIDAR, RawTick, TimestampBuffer  # noqa: E402
 
@@ -413,6 +413,7 @@ class FusionPolyNode(Node):
                       f"{traceback.format_exc()}", error=True)
             self._reset_tracker()
             return
+        self._log_camera_states()
         self.tracks_pub.publish(encode_tracks(tracks, tick.stamp, self.settings.world_frame, self.types,
                                               self.classes))
         self.latency.add(time.perf_counter() - release_wall)
@@ -422,6 +423,19 @@ class FusionPolyNode(Node):
             self.vision_pub.publish(encode_tracks_detection3d_array(tracks, tick.stamp, self.settings.world_frame,
                                                                     self.types))
         self._publish_markers(tracks, tick.stamp)
+
+    def _log_camera_states(self) -> None:
+        """Log every camera-health state change once (ok / correcting / excluded)."""
+        health = self.tracker.health
+        while health.changes:
+            cam, old, new = health.changes.popleft()
+            h = health.report()[cam]
+            text = (f"camera {cam}: {old} -> {new} (reprojection {h['reprojection_px']:.1f} px, correction "
+                    f"{h['correction_deg']:.2f} deg, {h['pairs']} pairs, match rate {h['match_rate']:.2f})")
+            if new == "excluded":          # separate call sites: rclpy fixes the severity per call site
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
 
     def _publish_markers(self, tracks: Tracks, stamp: float) -> None:
         if self.markers_pub.get_subscription_count() == 0:
@@ -467,7 +481,7 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> list[StatusEntry]:
-        """The three statuses: inputs, drops by reason, ticks/latency/tracks."""
+        """Inputs, drops by reason, ticks/latency/tracks, and one status per camera the health estimator saw."""
         drops = self.drop_counts()
         entries = [
             input_status(f"{self.get_name()}: inputs", self.meters, time.monotonic(), stale_after=2.0),
@@ -476,6 +490,7 @@ class FusionPolyNode(Node):
                         extra=[("live_tracks", len(self.tracker.tracks)), *sorted(
                             flatten_counts("tracker", self.tracker_totals + self.tracker.stats).items())]),
         ]
+        entries += camera_statuses(self.get_name(), self.tracker.health.report())
         if drops.get("tracker_error", 0) or any(k.startswith("internal_error") for k in drops):
             entries[1].level = ERROR
         self._previous_drops = drops

@@ -138,3 +138,19 @@ def tick_status(name: str, counts: Mapping[str, int], latency: LatencyWindow, tr
     values["tracks"] = fmt(tracks)
     values.update({k: fmt(v) for k, v in extra})
     return StatusEntry(name, OK, f"{tracks} tracks", values)
+
+
+def camera_statuses(prefix: str, health: Mapping[str, Mapping[str, Any]]) -> list[StatusEntry]:
+    """One status per camera the health estimator has seen: reprojection_px, correction_deg, state (ok,
+    correcting, excluded) and the pairs behind them; WARN while excluded."""
+    out = []
+    for cam, h in sorted(health.items()):
+        state = str(h["state"])
+        level = WARN if state == "excluded" else OK
+        text = {"ok": "calibration fits", "correcting": f"extrinsic corrected by {h['correction_deg']:.2f} deg",
+                "excluded": "excluded from fusion: reprojection error too large"}.get(state, state)
+        out.append(StatusEntry(f"{prefix}: camera {cam}", level, text, {
+            "state": state, "reprojection_px": fmt(float(h["reprojection_px"])),
+            "correction_deg": fmt(float(h["correction_deg"])), "pairs": fmt(int(h["pairs"])),
+            "match_rate": fmt(float(h["match_rate"]))}))
+    return out

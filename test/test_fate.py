@@ -60,7 +60,8 @@ def test_lifecycle_deletion_rules():
 
 
 def test_score_sequence_through_the_tracker():
-    trk = FusionPolyTracker(default_config())
+    # the official rule (coverage off): a LiDAR-only match or a miss counts the same with or without cameras
+    trk = FusionPolyTracker(default_config().with_switches(coverage=False))
     # birth from a mix detection: alpha s3D + (1 - alpha) s2D, reported as such outside compat mode
     s, kind = _only(trk.step(sync_tick(0.0, BOX, LABEL, scores=[0.8])))
     want = ALPHA * 0.8 + (1 - ALPHA) * S2D
@@ -111,18 +112,23 @@ def test_score_sequence_through_the_tracker():
 
 def test_pure_3d_birth_and_compat_birth_score():
     trk = FusionPolyTracker(default_config())
-    s, _ = _only(trk.step(sync_tick(0.0, BOX, LABEL, scores=[0.8], cams=False)))
+    # cameras deliver, one covers the car but detects nothing: the missing 2D box counts (alpha s3D)
+    s, _ = _only(trk.step(sync_tick(0.0, BOX, LABEL, scores=[0.8], visible=np.array([False]))))
     assert s == pytest.approx(ALPHA * 0.8)
+    # no camera delivered: nothing could have confirmed it, the 3D score stands alone
+    s, _ = _only(FusionPolyTracker(default_config()).step(sync_tick(0.0, BOX, LABEL, scores=[0.8], cams=False)))
+    assert s == pytest.approx(0.8)
     compat = FusionPolyTracker(from_dict({**copy.deepcopy(default_config().raw), "official_compat": True}))
     s, _ = _only(compat.step(sync_tick(0.0, BOX, LABEL, scores=[0.8])))
     assert s == pytest.approx(0.8)                               # official: the raw s3D at birth
     # the internal score is still the fused one: the next prediction decays alpha s3D + (1 - alpha) s2D
-    s, kind = _only(compat.step(Tick(0.5, True)))
+    blind = sync_tick(0.5, BOX, LABEL, visible=np.array([False])).cameras
+    s, kind = _only(compat.step(Tick(0.5, True, cameras=blind)))
     assert kind is UpdateKind.PREDICTED and s == pytest.approx(SIGMA_SYNC * (ALPHA * 0.8 + (1 - ALPHA) * S2D))
 
 
 def test_async_ticks_do_not_count_as_misses():
-    trk = FusionPolyTracker(default_config())
+    trk = FusionPolyTracker(default_config().with_switches(coverage=False))
     trk.step(sync_tick(0.0, BOX, LABEL))
     trk.step(Tick(0.25, False))                                  # async, nothing seen
     assert trk.tracks.miss.tolist() == [0]

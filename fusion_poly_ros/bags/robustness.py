@@ -45,6 +45,25 @@ class RobustnessRow:
     per_class: dict[str, float]      # class -> AMOTA (NaN: class absent)
 
 
+def camera_share(dataroot: str | Path, version: str, split: str, camera: str) -> float:
+    """Share of the GT boxes (keyframes of the split) that `camera`'s keyframe image covers: all corners in
+    front of it and the projection inside the image, with the tables' calibration."""
+    from fusion_poly_ros.core.projection import project_boxes
+    from fusion_poly_ros.nuscenes.tables import load_tables
+
+    tables = load_tables(dataroot, version, split, with_gt=True)
+    seen = total = 0
+    for scene in tables.scenes:
+        for kf in scene.keyframes:
+            gt = tables.ground_truth.get(kf.token)
+            if gt is None or not len(gt) or camera not in kf.cameras:
+                continue
+            f = tables.camera_frame(kf.cameras[camera])
+            seen += int(project_boxes(gt.boxes, f.intrinsic, f.world_to_cam(), f.width, f.height)[1].sum())
+            total += len(gt)
+    return seen / total if total else 0.0
+
+
 def _eval_job(args: tuple) -> EvalResult:
     return evaluate(*args)
 
@@ -64,13 +83,31 @@ def run_robustness(dataroot: str | Path, version: str, split: str, bags: Sequenc
         write_submission(out / c.name / "results.json", ReplayResult(chunk, submission_results(chunk)).results)
         eval_args.append((out / c.name / "results.json", dataroot, version, split, out / c.name / "eval"))
     evals = run_jobs(_eval_job, eval_args, jobs, progress, "robustness eval", "eval")
+    dead = [c for c in rows if c.faults.drop_cameras]
+    share = {c.name: camera_share(dataroot, version, split, c.faults.drop_cameras[0]) for c in dead}
     table = [RobustnessRow(c, ev.overall["amota"], {k: ev.per_class.get(k, {}).get("amota", float("nan"))
                                                     for k in CLASSES}) for c, ev in zip(rows, evals)]
-    (out / "robustness.md").write_text(markdown_table(table) + "\n")
+    (out / "robustness.md").write_text(markdown_table(table) + "\n" + _share_note(table, share))
     (out / "robustness.json").write_text(json.dumps(
         [{"name": r.condition.name, "label": r.condition.label, "amota": r.amota, "per_class": r.per_class,
-          "faults": vars(r.condition.faults)} for r in table], indent=2))
+          "faults": vars(r.condition.faults), "camera_share": share.get(r.condition.name)} for r in table],
+        indent=2))
     return table
+
+
+def _share_note(rows: Sequence[RobustnessRow], share: dict[str, float]) -> str:
+    """The dead-camera bound of issue 8: that camera's GT share times the no-2D loss."""
+    by = {r.condition.name: r for r in rows}
+    if "nominal" not in by or "no_2d" not in by:
+        return ""
+    ref, no2d = by["nominal"].amota, by["no_2d"].amota
+    lines = []
+    for name, sh in share.items():
+        bound = sh * (ref - no2d)
+        lines.append(f"\n{by[name].condition.label}: {100 * sh:.1f} % of the GT boxes lie in its image; "
+                     f"loss {100 * (ref - by[name].amota):.2f} AMOTA points against the bound share x no-2D loss "
+                     f"= {100 * bound:.2f}\n")
+    return "".join(lines)
 
 
 def markdown_table(rows: Sequence[RobustnessRow]) -> str:

@@ -14,7 +14,7 @@ from .types import CLASSES
 
 MOTION_MODELS = ("CV", "CA", "CTRV", "CTRA", "BICYCLE")
 SECTIONS: dict[str, dict[str, type]] = {
-    "switches": {"use_async": bool, "facm": bool, "fate": bool, "gaam": bool},
+    "switches": {"use_async": bool, "facm": bool, "fate": bool, "gaam": bool, "coverage": bool},
     "timing": {"q_reference_dt": float, "max_dt": float, "compat_dt_async": float, "compat_dt_sync": float},
     "gaam": {"state": str, "integer_projection": bool, "max_nfev": int, "max_shift": float,
              "max_rel_size_change": float, "prior_sigma_position": float,
@@ -22,12 +22,16 @@ SECTIONS: dict[str, dict[str, type]] = {
     "association": {"center_gate": float, "nms_gate": float, "camera_time_shift": bool},
     "fate": {"gamma": float, "camera_center_std_px": float, "punish_num": int},
     "baseline": {"max_age": int, "min_hit": int},
+    "camera_health": {"enabled": bool, "window": int, "min_pairs": int, "min_score": float, "match_iou": float,
+                      "search_px": float, "bin_px": float, "fit_px": float, "exclude_px": float,
+                      "min_match_rate": float, "rate_ticks": int, "min_correction_deg": float, "max_correction_deg": float},
 }
 CLASS_KEYS: dict[str, type] = {
     "motion_model": str, "sf_thre_3d": float, "nms_metric": str, "nms_thre": float, "nms_scale": float,
     "fusion_thre": float, "metric": str, "theta_fm": float, "theta_sm": float, "theta_tm": float,
     "theta_async": float, "sigma_sync": float, "sigma_async": float, "alpha": float, "beta": float,
     "theta_del": float, "max_age": int, "min_hit": int, "score_decay": float,
+    "sf_thre_3d_uncovered": float, "sigma_sync_uncovered": float, "theta_del_uncovered": float,
 }
 CHOICES = {
     ("gaam", "state"): ("xyz", "full"),
@@ -55,6 +59,7 @@ class TrackerConfig:
     association: dict[str, Any]
     fate: dict[str, Any]
     baseline: dict[str, Any]
+    camera_health: dict[str, Any]
     classes: ClassParams
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False)

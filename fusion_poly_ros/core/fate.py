@@ -32,22 +32,36 @@ class Lifecycle:
         self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline["max_age"])
         self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline["min_hit"])
         self.score_decay = p.score_decay
+        self.sigma_uncovered = {True: p.sigma_sync_uncovered, False: np.ones(len(p.sigma_sync))}
+        self.theta_del_uncovered = p.theta_del_uncovered
 
-    def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray) -> np.ndarray:
-        return fused_score(s3d, s2d, self.alpha[label]) if self.on else s3d.copy()
+    def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray,
+                    covered: np.ndarray | None = None) -> np.ndarray:
+        """Fused score at birth; an uncovered detection keeps its 3D score (a missing 2D box is no evidence)."""
+        return fused_score(s3d, s2d, self._alpha(label, covered)) if self.on else s3d.copy()
 
-    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool) -> np.ndarray:
+    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool, covered: np.ndarray | None = None
+                ) -> np.ndarray:
+        """Decayed scores; tracks no camera covers decay by `sigma_sync_uncovered` at sync ticks and not at all
+        at async ticks (nothing could observe them there)."""
         if self.on:
-            return self.sigma[sync][label] * score
+            sigma = self.sigma[sync][label]
+            if covered is not None:
+                sigma = np.where(covered, sigma, self.sigma_uncovered[sync][label])
+            return sigma * score
         if not sync:
             return score.copy()
         return np.maximum(score - self.score_decay[label], 0.0)
 
-    def observe_3d(self, s_pred, s3d, s2d, label) -> np.ndarray:
-        """Posterior score for a sync match with a 3D box (s2d = 0 for pure 3D)."""
+    def observe_3d(self, s_pred, s3d, s2d, label, covered: np.ndarray | None = None) -> np.ndarray:
+        """Posterior score for a sync match with a 3D box (s2d = 0 for pure 3D; no 2D term where uncovered)."""
         if not self.on:
             return s3d.copy()
-        return noisy_or(s_pred, fused_score(s3d, s2d, self.alpha[label]))
+        return noisy_or(s_pred, fused_score(s3d, s2d, self._alpha(label, covered)))
+
+    def _alpha(self, label: np.ndarray, covered: np.ndarray | None) -> np.ndarray:
+        alpha = self.alpha[label]
+        return alpha if covered is None else np.where(covered, alpha, 1.0)
 
     def observe_2d(self, s_pred, s2d, label, sync: bool) -> np.ndarray:
         """Posterior score for a camera-only match: (1 - alpha) s2D at sync ticks, beta s2D at async ticks."""
@@ -57,10 +71,14 @@ class Lifecycle:
         return noisy_or(s_pred, weight * s2d)
 
     def dead(self, score_sum: np.ndarray, n_records: np.ndarray, miss: np.ndarray, hits: np.ndarray,
-             label: np.ndarray) -> np.ndarray:
-        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average."""
+             label: np.ndarray, covered: np.ndarray | None = None) -> np.ndarray:
+        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average
+        (below `theta_del_uncovered` for tracks no camera covers now)."""
         dead = miss >= self.max_age[label]
         dead |= (hits < self.min_hit[label]) & (miss > 0)
         if self.on:
-            dead |= score_sum / np.maximum(n_records, 1) < self.theta_del[label]
+            theta = self.theta_del[label]
+            if covered is not None:
+                theta = np.where(covered, theta, self.theta_del_uncovered[label])
+            dead |= score_sum / np.maximum(n_records, 1) < theta
         return dead

@@ -8,6 +8,7 @@ import numpy as np
 
 from .assignment import match_image_boxes
 from .config import ClassParams
+from .coverage import covered_from_valid
 from .geometry import agiou_bev_pairs, center_distance, iou_bev_pairs
 from .projection import project_into
 from .types import CLASSES, CameraView, Detections2D, Detections3D
@@ -23,6 +24,7 @@ class FusedDetections:
     mix_box2d: np.ndarray        # (K, 4) that partner's 2D box
     pure3d: Detections3D
     pure2d: tuple[Detections2D, ...]   # per camera, unmatched 2D detections
+    pure3d_covered: np.ndarray | None = None   # (P,) some tick camera could have seen the pure-3D row
 
 
 def validate_3d(dets: Detections3D, drops: Counter) -> Detections3D:
@@ -76,7 +78,11 @@ def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParam
         matched[cols] = True
         pure2d.append(d2.subset(~matched))
     pairs = np.concatenate(pairs) if pairs else np.zeros((0, 3), np.int64)
-    return _group(dets, cameras, pairs, tuple(pure2d))
+    out = _group(dets, cameras, pairs, tuple(pure2d))
+    is_mix = np.zeros(len(dets), dtype=bool)
+    is_mix[pairs[:, 0]] = True
+    out.pure3d_covered = covered_from_valid(valid.reshape(len(cameras), len(dets)))[~is_mix]
+    return out
 
 
 def _group(dets: Detections3D, cameras: tuple[CameraView, ...], pairs: np.ndarray,
@@ -107,13 +113,27 @@ def _group(dets: Detections3D, cameras: tuple[CameraView, ...], pairs: np.ndarra
         mix_box2d=box2d[pick], pure3d=dets.subset(~is_mix), pure2d=pure2d)
 
 
-def score_filter(dets: Detections3D, params: ClassParams) -> Detections3D:
-    """Keep rows with score strictly above the class threshold."""
-    return dets.subset(dets.score > params.sf_thre_3d[dets.label])
+def score_filter(dets: Detections3D, params: ClassParams, covered: np.ndarray | None = None) -> Detections3D:
+    """Keep rows with score strictly above the class threshold (see `score_mask`)."""
+    return dets.subset(score_mask(dets, params, covered))
+
+
+def score_mask(dets: Detections3D, params: ClassParams, covered: np.ndarray | None = None) -> np.ndarray:
+    """Rows scoring strictly above `sf_thre_3d`, or above `sf_thre_3d_uncovered` where `covered` is False
+    (rows that no camera of the tick could have confirmed); all rows count as covered if it is None."""
+    thre = params.sf_thre_3d[dets.label]
+    if covered is not None:
+        thre = np.where(covered, thre, params.sf_thre_3d_uncovered[dets.label])
+    return dets.score > thre
 
 
 def scale_nms(dets: Detections3D, params: ClassParams, gate: float) -> Detections3D:
     """Per-class greedy NMS on boxes scaled by the class factor; rows ordered by class, then score."""
+    return dets.subset(scale_nms_index(dets, params, gate))
+
+
+def scale_nms_index(dets: Detections3D, params: ClassParams, gate: float) -> np.ndarray:
+    """Indices of the rows `scale_nms` keeps, in its order."""
     keep = []
     for cls in np.unique(dets.label):
         idx = np.flatnonzero(dets.label == cls)
@@ -122,7 +142,7 @@ def scale_nms(dets: Detections3D, params: ClassParams, gate: float) -> Detection
         boxes[:, 3:6] *= params.nms_scale[cls]
         suppress = _suppression(boxes, params.nms_metric[cls], params.nms_thre[cls], gate)
         keep.append(idx[_greedy(suppress)])
-    return dets.subset(np.concatenate(keep)) if keep else dets
+    return np.concatenate(keep) if keep else np.arange(len(dets))
 
 
 def _suppression(boxes: np.ndarray, metric: str, thre: float, gate: float) -> np.ndarray:

@@ -13,7 +13,9 @@ from .facm import CameraMatches, match_2d, match_3d
 from .fate import Lifecycle
 from .gaam import GaamSettings, refine
 from .kalman import kf_predict_cov, kf_update
-from .preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
+from .camera_health import CameraHealth, HealthSettings
+from .coverage import covered
+from .preprocess import fuse, scale_nms_index, score_mask, validate_2d, validate_3d
 from .projection import camera_points
 from .types import CLASSES, CameraView, Detections3D, Tick, Tracks, UpdateKind
 
@@ -38,6 +40,7 @@ class TrackState:
     kind: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     out_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
     out_velocity: np.ndarray = field(default_factory=lambda: np.full((0, 2), np.nan))
+    covered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))   # a tick camera could see it
 
     def __len__(self) -> int:
         return len(self.id)
@@ -66,6 +69,7 @@ class FusionPolyTracker:
         self.gaam = GaamSettings(**{k: g[k] for k in GaamSettings.__dataclass_fields__})
         self._noise = self._noise_tables()
         self._class_model = np.array([MODEL_INDEX[m] for m in self.params.motion_model])
+        self._health_settings = HealthSettings(**config.camera_health)
         self.reset()
 
     def reset(self) -> None:
@@ -76,6 +80,7 @@ class FusionPolyTracker:
         self.last_output = Tracks.empty()
         self.stats: Counter = Counter()
         self.timings: dict[str, float] = defaultdict(float)
+        self.health = CameraHealth(self._health_settings)
 
     # ----------------------------------------------------------------- public step
     def step(self, tick: Tick) -> Tracks:
@@ -90,10 +95,12 @@ class FusionPolyTracker:
             self.stats["async_tick_ignored"] += 1
             return self.last_output
         self.stats["sync_ticks" if tick.sync else "async_ticks"] += 1
-        cameras = self._clean_cameras(tick.cameras)
-        self._timed("predict", self._predict, tick)
+        raw_cameras = self._clean_cameras(tick.cameras)
+        cameras = self.health.apply(raw_cameras)            # corrected extrinsics, excluded cameras left out
+        self._timed("predict", self._predict, tick, cameras)
         if tick.sync:
             self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
+            self._timed("health", self._observe_health, tick, raw_cameras)
         else:
             self._async(tick, cameras)
         out = self._timed("lifecycle", self._finish, tick.sync)
@@ -123,7 +130,7 @@ class FusionPolyTracker:
             dt = self.cfg.timing["max_dt"]
         return dt
 
-    def _predict(self, tick: Tick) -> None:
+    def _predict(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         tr = self.tracks
         tr.kind[:] = UpdateKind.PREDICTED
         tr.out_velocity[:] = np.nan
@@ -139,7 +146,8 @@ class FusionPolyTracker:
             if grow_cov:
                 Q = self._noise[model][0][tr.label[idx]] * q_scale
                 tr.P[np.ix_(idx, range(d), range(d))] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
-        tr.score = self.life.predict(tr.score, tr.label, tick.sync)
+        tr.covered = self._coverage(self._track_output(np.arange(len(tr)))[0], cameras)
+        tr.score = self.life.predict(tr.score, tr.label, tick.sync, tr.covered)
         tr.age += 1
         if tick.sync:
             tr.miss += 1
@@ -149,30 +157,52 @@ class FusionPolyTracker:
         # 3D-2D fusion is pre-processing, not FACM: with every switch off (the paper's baseline) mix rows still
         # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
         fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection)
-        pure3d = self._timed("nms", lambda: scale_nms(score_filter(fused.pure3d, p), p,
-                                                       self.cfg.association["nms_gate"]))
+        pure3d, pure3d_covered = self._timed("nms", self._filter_pure3d, fused)
         mix = fused.mix
         if sw["gaam"] and len(mix):
             mix = self._timed("gaam", refine, mix, fused.mix_box2d, fused.mix_camera, cameras, self.gaam, self.stats)
-        groups = [(mix, fused.mix_s2d, p.theta_fm, UpdateKind.MIX), (pure3d, np.zeros(len(pure3d)), p.theta_sm,
-                                                                    UpdateKind.LIDAR)]
+        groups = [(mix, fused.mix_s2d, np.ones(len(mix), bool), p.theta_fm, UpdateKind.MIX),
+                  (pure3d, np.zeros(len(pure3d)), pure3d_covered, p.theta_sm, UpdateKind.LIDAR)]
         if not sw["facm"]:
-            groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))], p.theta_fm,
-                       UpdateKind.LIDAR)]
+            groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))],
+                       np.r_[np.ones(len(mix), bool), pure3d_covered], p.theta_fm, UpdateKind.LIDAR)]
         free = np.ones(len(self.tracks), dtype=bool)
         prior = self._track_output(np.arange(len(self.tracks)))   # unmatched tracks keep it through the stages
         births = []
-        for stage, (d, s2d, limit, kind) in enumerate(groups, start=1):
+        for stage, (d, s2d, cov, limit, kind) in enumerate(groups, start=1):
             rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw["facm"])
             self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
             free[cols] = False
             unmatched = np.ones(len(d), dtype=bool)
             unmatched[rows] = False
-            births.append((d.subset(unmatched), s2d[unmatched], kind))
+            births.append((d.subset(unmatched), s2d[unmatched], cov[unmatched], kind))
         if sw["facm"]:
             self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
-        for d, s2d, kind in births:
-            self._birth(d, s2d, kind)
+        for d, s2d, cov, kind in births:
+            self._birth(d, s2d, cov, kind)
+
+    def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
+        """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick."""
+        tr = self.tracks
+        lidar = (tr.kind == UpdateKind.MIX) | (tr.kind == UpdateKind.LIDAR)
+        rows = np.flatnonzero(lidar & (tr.score >= self._health_settings.min_score))
+        boxes, vel = self._track_output(rows)
+        self.health.observe(cameras, boxes, tr.label[rows], vel, tick.stamp)
+
+    def _filter_pure3d(self, fused) -> tuple[Detections3D, np.ndarray]:
+        """Score filter (LiDAR-only thresholds for uncovered rows) and scale-NMS; rows and their coverage."""
+        p = self.params
+        covered = fused.pure3d_covered if self.cfg.switches["coverage"] else np.ones(len(fused.pure3d), bool)
+        keep = score_mask(fused.pure3d, p, covered)
+        dets, covered = fused.pure3d.subset(keep), covered[keep]
+        idx = scale_nms_index(dets, p, self.cfg.association["nms_gate"])
+        return dets.subset(idx), covered[idx]
+
+    def _coverage(self, boxes: np.ndarray, cameras: tuple[CameraView, ...]) -> np.ndarray:
+        """Which boxes a tick camera could see (all of them with the coverage switch off)."""
+        if not self.cfg.switches["coverage"]:
+            return np.ones(len(boxes), bool)
+        return covered(boxes, cameras, self.gaam.integer_projection)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches["facm"]:
@@ -221,7 +251,7 @@ class FusionPolyTracker:
             X, P = kf_update(tr.X[r, :d], tr.P[r, :d, :d], z[sel], z_hat, H, R, motion.YAW_INDEX[model])
             tr.X[r, :d] = X
             tr.P[np.ix_(r, range(d), range(d))] = P
-        tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows])
+        tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows], tr.covered[rows])
         self._record_hit(rows, kind)
 
     def _camera_motion_update(self, rows, m: CameraMatches, local, cameras, dets2d) -> None:
@@ -256,16 +286,16 @@ class FusionPolyTracker:
         tr.miss[rows] = 0
         tr.kind[rows] = kind
 
-    def _birth(self, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
+    def _birth(self, dets: Detections3D, s2d: np.ndarray, covered: np.ndarray, kind: UpdateKind) -> None:
         n = len(dets)
         if not n:
             return
         new = TrackState(
             id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(), X=np.zeros((n, DMAX)),
-            P=np.zeros((n, DMAX, DMAX)), score=self.life.birth_score(dets.score, s2d, dets.label),
+            P=np.zeros((n, DMAX, DMAX)), score=self.life.birth_score(dets.score, s2d, dets.label, covered),
             score_sum=np.zeros(n), n_records=np.zeros(n, np.int64), hits=np.ones(n, np.int64),
             miss=np.zeros(n, np.int64), age=np.zeros(n, np.int64), kind=np.full(n, UpdateKind.BIRTH, np.int8),
-            out_score=np.zeros(n), out_velocity=dets.velocity.copy())
+            out_score=np.zeros(n), out_velocity=dets.velocity.copy(), covered=covered.copy())
         self.next_id += n
         for model, sel in self._groups_of(dets.label):
             d = motion.STATE_DIM[model]
@@ -282,7 +312,7 @@ class FusionPolyTracker:
         born = tr.kind == UpdateKind.BIRTH
         tr.score_sum += tr.score
         tr.n_records += 1
-        dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label) & ~born
+        dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label, tr.covered) & ~born
         self.stats["tracks_ended"] += int(dead.sum())
         tr.keep(~dead)
         confirmed = tr.hits >= self.life.min_hit[tr.label]

@@ -1,0 +1,88 @@
+"""Coverage decisions on constructed scenes, and how uncovered detections and tracks are judged."""
+import numpy as np
+import pytest
+
+from fusion_poly_ros.core.config import default_config, from_dict
+from fusion_poly_ros.core.coverage import covered
+from fusion_poly_ros.core.tracker import FusionPolyTracker
+from fusion_poly_ros.core.types import CLASS_INDEX, Tick
+from scene import cameras_at, sync_tick
+
+BIKE, CAR = CLASS_INDEX["bicycle"], CLASS_INDEX["car"]
+
+
+def _box(x, y, cls=CAR):
+    size = (1.95, 4.6, 1.7) if cls == CAR else (0.6, 1.7, 1.3)
+    return [x, y, 0.8, *size, 0.0]
+
+
+def _front_only(stamp=0.0):
+    return tuple(c for c in cameras_at(stamp, np.zeros((0, 7)), np.zeros(0, int)) if c.name == "CAM_FRONT")
+
+
+def test_front_camera_covers_only_what_lies_in_front_inside_its_image():
+    boxes = np.array([
+        _box(15.0, 0.0),      # straight ahead
+        _box(-15.0, 0.0),     # behind the camera
+        _box(1.0, 25.0),      # to the left: in front of the camera plane but far outside the image
+        _box(1.9, 0.0),       # cut by the camera plane (corners behind it): cannot be fused
+        _box(40.0, 8.0)])     # ahead, towards the image's left edge
+    assert covered(boxes, _front_only()).tolist() == [True, False, False, False, True]
+
+
+def test_the_full_rig_covers_all_around_and_no_camera_covers_nothing():
+    above = [0.0, 0.0, 30.0, 2.0, 2.0, 2.0, 0.0]                        # outside every image
+    boxes = np.array([_box(15.0, 0.0), _box(-15.0, 0.0), _box(1.0, 25.0), _box(0.0, -25.0), above])
+    rig = cameras_at(0.0, np.zeros((0, 7)), np.zeros(0, int))
+    assert covered(boxes, rig).tolist() == [True, True, True, True, False]
+    assert not covered(boxes, ()).any()
+    without_back = tuple(c for c in rig if c.name != "CAM_BACK")        # its messages stopped
+    assert covered(boxes, without_back).tolist() == [True, False, True, True, False]
+
+
+def test_a_low_scoring_bicycle_survives_only_where_no_camera_could_confirm_it():
+    bike = np.array([_box(-15.0, 0.0, BIKE)])                 # behind the ego: CAM_BACK's area
+    score = [0.5]                                             # below sf_thre_3d 0.85, above the uncovered one
+    p = default_config().classes
+    assert p.sf_thre_3d_uncovered[BIKE] < 0.5 < p.sf_thre_3d[BIKE]
+    seen_not_found = sync_tick(0.0, bike, [BIKE], scores=score, visible=np.array([False]))
+    assert len(FusionPolyTracker(default_config()).step(seen_not_found)) == 0     # evidence against it
+    dead_back = Tick(0.0, True, seen_not_found.dets3d,
+                     tuple(c for c in seen_not_found.cameras if c.name != "CAM_BACK"))
+    out = FusionPolyTracker(default_config()).step(dead_back)
+    assert len(out) == 1 and out.score[0] == pytest.approx(0.5)                  # LiDAR-only: its own s3D
+    official = FusionPolyTracker(default_config().with_switches(coverage=False))
+    assert len(official.step(dead_back)) == 0
+
+
+def test_uncovered_tracks_do_not_decay_at_async_ticks_and_update_without_the_2d_term():
+    cfg = default_config()
+    p = cfg.classes
+    trk = FusionPolyTracker(cfg)
+    car = np.array([_box(-15.0, 0.0)])
+    trk.step(sync_tick(0.0, car, [CAR], scores=[0.8]))                 # mix birth, CAM_BACK covers it
+    s0 = float(trk.tracks.score[0])
+    others = tuple(c for c in cameras_at(0.25, car, np.array([CAR])) if c.name != "CAM_BACK")
+    trk.step(Tick(0.25, False, cameras=others))                         # only cameras that cannot see it
+    assert trk.tracks.covered.tolist() == [False]
+    assert trk.tracks.score[0] == pytest.approx(s0)                    # not observable: no decay
+    back = tuple(c for c in cameras_at(0.5, car, np.array([CAR]), visible=np.array([False])))
+    trk.step(Tick(0.5, False, cameras=back))                            # CAM_BACK sees nothing: a miss
+    assert trk.tracks.covered.tolist() == [True]
+    assert trk.tracks.score[0] == pytest.approx(p.sigma_async[CAR] * s0)
+    s1 = float(trk.tracks.score[0])
+    trk.step(Tick(1.0, True, sync_tick(1.0, car, [CAR], scores=[0.6]).dets3d, others))
+    want = 1 - (1 - p.sigma_sync_uncovered[CAR] * s1) * (1 - 0.6)         # s3D alone, no alpha
+    assert trk.tracks.score[0] == pytest.approx(want)
+
+
+def test_uncovered_tracks_are_deleted_by_their_own_threshold():
+    raw = default_config().raw
+    raw["classes"]["car"]["theta_del_uncovered"] = 0.6
+    trk = FusionPolyTracker(from_dict(raw))
+    car = np.array([_box(-15.0, 0.0)])
+    trk.step(sync_tick(0.0, car, [CAR], scores=[0.5], cams=False))       # born uncovered, score 0.5
+    trk.step(Tick(0.5, True, cameras=cameras_at(0.5, car, np.array([CAR]))))     # covered: theta_del 0.07
+    assert len(trk.tracks) == 1
+    trk.step(Tick(1.0, True))                                            # uncovered: average < 0.6
+    assert len(trk.tracks) == 0

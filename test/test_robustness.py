@@ -1,0 +1,42 @@
+"""The robustness table: its rows, the loss column, the dead-camera bound and the GT share of a camera."""
+import math
+
+import pytest
+
+from fusion_poly_ros.bags.robustness import RobustnessRow, _share_note, camera_share, conditions, markdown_table
+from fusion_poly_ros.core.types import CLASSES
+
+
+def _rows(*amotas):
+    conds = conditions("CAM_BACK")
+    return [RobustnessRow(c, a, {k: (a if k != "trailer" else math.nan) for k in CLASSES})
+            for c, a in zip(conds, amotas)]
+
+
+def test_rows_are_those_of_the_issue():
+    names = [c.name for c in conditions()]
+    assert names == ["nominal", "no_2d", "dead_camera", "extrinsic_1deg", "extrinsic_3deg", "extrinsic_0.1rad"]
+    c = {c.name: c.faults for c in conditions("CAM_BACK")}
+    assert c["no_2d"].no_2d and c["dead_camera"].drop_cameras == ("CAM_BACK",)
+    assert c["extrinsic_0.1rad"].rot_std == 0.1 and c["extrinsic_0.1rad"].trans_std == 0.1
+    assert c["extrinsic_3deg"].rot_std == pytest.approx(math.radians(3))
+
+
+def test_markdown_table_has_the_loss_in_percent_against_nominal():
+    lines = markdown_table(_rows(0.8, 0.6, 0.76)).splitlines()
+    assert lines[0].startswith("| input | AMOTA | loss | bicycle")
+    assert lines[2].split(" | ")[1:3] == ["80.0", "–"]
+    assert lines[3].split(" | ")[1:3] == ["60.0", "+25.0 %"]
+    assert lines[4].split(" | ")[1:3] == ["76.0", "+5.0 %"] and "| – |" in lines[4]     # trailer absent
+
+
+def test_dead_camera_bound_is_share_times_no_2d_loss():
+    note = _share_note(_rows(0.8, 0.6, 0.76), {"dead_camera": 0.25})
+    assert "25.0 % of the GT boxes" in note and "loss 4.00 AMOTA points" in note and "= 5.00" in note
+
+
+def test_camera_share_of_the_gt_boxes():
+    from bags_data import dataset
+    d = dataset()
+    shares = {c: camera_share(d.root, "v1.0-trainval", "val", c) for c in ("CAM_FRONT", "CAM_BACK")}
+    assert 0.1 < shares["CAM_FRONT"] < 0.5 and 0.05 < shares["CAM_BACK"] < 0.5

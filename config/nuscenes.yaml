@@ -9,7 +9,7 @@ switches:                  # the paper's ablation, Exp0..Exp7
   facm: true               # three-stage frequency-aware cascade; off = one stage over all 3D detections
   fate: true               # score-based lifecycle (sigma, alpha, beta, theta_del); off = count-based (Poly-MOT)
   gaam: true               # geometry-aware alignment of mixed 3D+2D detections
-  coverage: true           # a box no delivering camera can see is judged as LiDAR-only (*_uncovered below);
+  coverage: false          # a box no delivering camera can see is judged as LiDAR-only (*_uncovered below);
                            # off = the official rule: a missing 2D partner always counts against it
 
 timing:
@@ -44,19 +44,19 @@ baseline:                  # used when switches.fate is false: count-based lifec
   min_hit: 1
 
 camera_health:             # online extrinsic correction and exclusion per camera (core/camera_health.py)
-  enabled: true
+  enabled: false
   window: 300              # newest (track projection, 2D box) pairs kept per camera
-  min_pairs: 20            # pairs before a rotation correction is fitted
+  min_pairs: 12            # pairs before a rotation correction is fitted
   min_score: 0.5           # pairs only from tracks updated by LiDAR at the tick, with at least this score
   match_iou: 0.3           # IoU of a pair at the coarse offset
-  search_px: 300.0         # coarse offset search range per axis (0.1 rad is about 125 px)
-  bin_px: 24.0             # coarse offset vote bin
-  fit_px: 8.0              # median residual (px) under which a fitted correction is applied
+  search_px: 450.0         # coarse offset search range per axis (0.1 rad is about 125 px)
+  bin_px: 32.0             # coarse offset vote bin
+  fit_px: 10.0             # median residual (px) under which a fitted correction is applied
   exclude_px: 20.0         # median residual (px) above which the camera is left out (its area uncovered)
   min_match_rate: 0.2      # ... or when it matches fewer than this share of the tracks it should see
-  rate_ticks: 10           # sync ticks over which that share is taken (once it should have seen 10 tracks)
+  rate_ticks: 10           # sync ticks over which that share is taken (once it should have seen 6 tracks)
   min_correction_deg: 0.15 # smaller fitted corrections are not applied (state ok)
-  max_correction_deg: 12.0 # larger ones are not trusted
+  max_correction_deg: 20.0 # larger ones are not trusted
 
 classes:
   bicycle:

@@ -42,7 +42,7 @@ def test_shipped_config_loads_with_reference_numbers():
     assert p.max_age.dtype == np.int64 and p.alpha.dtype == np.float64
     assert p.motion_model == ("BICYCLE", "CTRV", "CTRV", "BICYCLE", "CTRV", "CV", "CTRV")
     assert cfg.association["center_gate"] == 3.0 and cfg.association["nms_gate"] == 5.0
-    assert cfg.switches == {"use_async": True, "facm": True, "fate": True, "gaam": True, "coverage": True}
+    assert cfg.switches == {"use_async": True, "facm": True, "fate": True, "gaam": True, "coverage": False}
     assert cfg.official_compat is False
     assert load_config(default_config_path()).classes.alpha.tolist() == p.alpha.tolist()
 
@@ -102,7 +102,7 @@ def test_unreadable_and_malformed_files(tmp_path):
 def test_with_switches_returns_a_changed_copy():
     cfg = default_config()
     off = cfg.with_switches(facm=False, gaam=False)
-    assert off.switches == {"use_async": True, "facm": False, "fate": True, "gaam": False, "coverage": True}
+    assert off.switches == {"use_async": True, "facm": False, "fate": True, "gaam": False, "coverage": False}
     assert cfg.switches["facm"] is True and cfg.raw["switches"]["facm"] is True   # original untouched
     np.testing.assert_array_equal(off.classes.alpha, cfg.classes.alpha)
     assert off.source == cfg.source

@@ -11,6 +11,11 @@ from scene import cameras_at, sync_tick
 BIKE, CAR = CLASS_INDEX["bicycle"], CLASS_INDEX["car"]
 
 
+def _on():
+    """The shipped config with coverage-aware evidence on."""
+    return default_config().with_switches(coverage=True)
+
+
 def _box(x, y, cls=CAR):
     size = (1.95, 4.6, 1.7) if cls == CAR else (0.6, 1.7, 1.3)
     return [x, y, 0.8, *size, 0.0]
@@ -46,17 +51,17 @@ def test_a_low_scoring_bicycle_survives_only_where_no_camera_could_confirm_it():
     p = default_config().classes
     assert p.sf_thre_3d_uncovered[BIKE] < 0.5 < p.sf_thre_3d[BIKE]
     seen_not_found = sync_tick(0.0, bike, [BIKE], scores=score, visible=np.array([False]))
-    assert len(FusionPolyTracker(default_config()).step(seen_not_found)) == 0     # evidence against it
+    assert len(FusionPolyTracker(_on()).step(seen_not_found)) == 0     # evidence against it
     dead_back = Tick(0.0, True, seen_not_found.dets3d,
                      tuple(c for c in seen_not_found.cameras if c.name != "CAM_BACK"))
-    out = FusionPolyTracker(default_config()).step(dead_back)
+    out = FusionPolyTracker(_on()).step(dead_back)
     assert len(out) == 1 and out.score[0] == pytest.approx(0.5)                  # LiDAR-only: its own s3D
     official = FusionPolyTracker(default_config().with_switches(coverage=False))
     assert len(official.step(dead_back)) == 0
 
 
 def test_uncovered_tracks_do_not_decay_at_async_ticks_and_update_without_the_2d_term():
-    cfg = default_config()
+    cfg = _on()
     p = cfg.classes
     trk = FusionPolyTracker(cfg)
     car = np.array([_box(-15.0, 0.0)])
@@ -77,7 +82,7 @@ def test_uncovered_tracks_do_not_decay_at_async_ticks_and_update_without_the_2d_
 
 
 def test_uncovered_tracks_are_deleted_by_their_own_threshold():
-    raw = default_config().raw
+    raw = _on().raw
     raw["classes"]["car"]["theta_del_uncovered"] = 0.6
     trk = FusionPolyTracker(from_dict(raw))
     car = np.array([_box(-15.0, 0.0)])

@@ -111,12 +111,13 @@ def test_score_sequence_through_the_tracker():
 
 
 def test_pure_3d_birth_and_compat_birth_score():
-    trk = FusionPolyTracker(default_config())
+    trk = FusionPolyTracker(default_config().with_switches(coverage=True))
     # cameras deliver, one covers the car but detects nothing: the missing 2D box counts (alpha s3D)
     s, _ = _only(trk.step(sync_tick(0.0, BOX, LABEL, scores=[0.8], visible=np.array([False]))))
     assert s == pytest.approx(ALPHA * 0.8)
     # no camera delivered: nothing could have confirmed it, the 3D score stands alone
-    s, _ = _only(FusionPolyTracker(default_config()).step(sync_tick(0.0, BOX, LABEL, scores=[0.8], cams=False)))
+    aware = FusionPolyTracker(default_config().with_switches(coverage=True))
+    s, _ = _only(aware.step(sync_tick(0.0, BOX, LABEL, scores=[0.8], cams=False)))
     assert s == pytest.approx(0.8)
     compat = FusionPolyTracker(from_dict({**copy.deepcopy(default_config().raw), "official_compat": True}))
     s, _ = _only(compat.step(sync_tick(0.0, BOX, LABEL, scores=[0.8])))

@@ -8,9 +8,12 @@ from scipy.spatial.transform import Rotation
 
 rclpy = pytest.importorskip("rclpy")
 
+import yaml  # noqa: E402
+
 from msg_adapters import encode_camera_info, encode_extrinsics, encode_odometry  # noqa: E402
 
 from fusion_poly_ros.bench_scenes import load_rig  # noqa: E402
+from fusion_poly_ros.core.config import default_config  # noqa: E402
 from fusion_poly_ros.core.projection import project_boxes  # noqa: E402
 from test_node_robustness import CAR, RELIABLE, TYPES, Rig, diagnostics_values, table2d, table3d  # noqa: E402
 
@@ -25,9 +28,13 @@ def _cars() -> np.ndarray:
                             rng.uniform(-np.pi, np.pi, 12)])
 
 
-def test_camera_states_on_diagnostics_and_each_change_logged_once(context):
+def test_camera_states_on_diagnostics_and_each_change_logged_once(context, tmp_path):
     from rcl_interfaces.msg import Log
-    rig = Rig(context)
+    from rclpy.parameter import Parameter
+    raw = default_config().raw
+    raw["camera_health"]["enabled"] = True
+    (tmp_path / "health.yaml").write_text(yaml.safe_dump(raw))
+    rig = Rig(context, (Parameter("tracker_config", value=str(tmp_path / "health.yaml")),))
     logs: list[str] = []
     rig.peer.create_subscription(Log, "/rosout", lambda m: logs.append(m.msg), RELIABLE)
     try:

@@ -67,7 +67,7 @@ def pose_at(t: float) -> np.ndarray:
 class Rig:
     """The node under test, a publisher node and a listener for ~/tracks, ~/markers and /diagnostics."""
 
-    def __init__(self, ctx: Context) -> None:
+    def __init__(self, ctx: Context, overrides: tuple = ()) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import TransformStamped
         from nav_msgs.msg import Odometry
@@ -75,7 +75,7 @@ class Rig:
         from visualization_msgs.msg import MarkerArray
         self.node = FusionPolyNode(context=ctx, parameter_overrides=[
             Parameter("cameras", value=list(CAMERAS)), Parameter("qos.input_reliability", value="reliable"),
-            Parameter("buffer.max_latency", value=60.0), Parameter("diagnostics_period", value=0.2)])
+            Parameter("buffer.max_latency", value=60.0), Parameter("diagnostics_period", value=0.2), *overrides])
         self.peer = rclpy.create_node("robustness_peer", context=ctx)
         p = self.peer
         self.pub = {"lidar": p.create_publisher(PointCloud2, "/lidar/detections", RELIABLE),

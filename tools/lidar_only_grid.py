@@ -20,7 +20,7 @@ from fusion_poly_ros.faults import SensorFaults
 
 GRID = (  # (sf_thre_3d_uncovered, sigma_sync_uncovered, theta_del_uncovered)
     (0.15, None, None),          # the official lifecycle, score filter capped at 0.15
-    (0.1, 0.5, 0.05), (0.2, 0.5, 0.05), (0.05, 0.5, 0.05), (0.1, 0.3, 0.1), (0.1, 0.7, 0.03),
+    (0.1, 0.5, 0.05), (0.25, 0.5, 0.1),
 )
 
 

@@ -34,7 +34,7 @@ class HealthSettings:
 
     enabled: bool = True
     window: int = 300                 # pairs kept per camera (newest)
-    min_pairs: int = 20               # pairs needed before a correction is fitted
+    min_pairs: int = 12               # pairs needed before a correction is fitted
     min_score: float = 0.5            # tracks used: updated by LiDAR at this tick, score at least this
     match_iou: float = 0.3            # IoU needed at the coarse offset for a pair
     search_px: float = 300.0          # coarse offset search range (each axis)
@@ -42,7 +42,7 @@ class HealthSettings:
     fit_px: float = 8.0               # residual that counts as fitted (median, px)
     exclude_px: float = 20.0          # residual above which the camera is excluded (median, px)
     min_match_rate: float = 0.2       # fewer matched than this share of the tracks it should see: excluded
-    rate_ticks: int = 10              # sync ticks over which the match rate is taken (at least 10 tracks)
+    rate_ticks: int = 10              # sync ticks over which the match rate is taken (at least 6 tracks)
     min_correction_deg: float = 0.15  # a smaller fitted correction is not applied
     max_correction_deg: float = 12.0  # a larger one is not trusted
 
@@ -54,7 +54,8 @@ class CameraHealthState:
     u: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # rays of the stated projection
     v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # rays of the detections
     focal: float = 1.0
-    correction: np.ndarray = field(default_factory=lambda: np.eye(3))
+    correction: np.ndarray = field(default_factory=lambda: np.eye(3))   # applied
+    candidate: np.ndarray = field(default_factory=lambda: np.eye(3))    # latest fit, used for matching
     state: str = OK
     reprojection_px: float = float("nan")   # median residual of the kept pairs with the applied correction
     seen: list = field(default_factory=list)  # (expected, matched) tracks of the last sync ticks
@@ -62,7 +63,7 @@ class CameraHealthState:
     @property
     def match_rate(self) -> float:
         expected = sum(e for e, _ in self.seen)
-        return sum(m for _, m in self.seen) / expected if expected >= 10 else 1.0
+        return sum(m for _, m in self.seen) / expected if expected >= 6 else 1.0
 
     @property
     def correction_deg(self) -> float:
@@ -100,7 +101,7 @@ class CameraHealth:
             st = self.cameras.setdefault(cam.name, CameraHealthState(focal=float(cam.K[0, 0])))
             shifted = boxes.copy()
             shifted[:, :2] += velocity * (cam.stamp - stamp)
-            u, v, expected = camera_pairs(cam, shifted, labels, st.correction, self.s)
+            u, v, expected = camera_pairs(cam, shifted, labels, st.candidate, self.s)
             st.seen = (st.seen + [(expected, len(u))])[-self.s.rate_ticks:]
             if len(u):
                 st.u, st.v = np.vstack([st.u, u])[-self.s.window:], np.vstack([st.v, v])[-self.s.window:]
@@ -115,8 +116,10 @@ class CameraHealth:
     def _update(self, name: str, st: CameraHealthState) -> None:
         s = self.s
         if len(st.u) >= s.min_pairs:
-            fit = fit_rotation(st.u, st.v, s.fit_px / st.focal, st.correction)
+            fit = fit_rotation(st.u, st.v, s.fit_px / st.focal, st.candidate)
             fit_px = _median_px(fit, st)
+            if np.degrees(rotation_angle(fit)) <= s.max_correction_deg:
+                st.candidate = fit
             if fit_px <= s.fit_px and np.degrees(rotation_angle(fit)) <= s.max_correction_deg:
                 small = np.degrees(rotation_angle(fit)) < s.min_correction_deg
                 st.correction = np.eye(3) if small else fit

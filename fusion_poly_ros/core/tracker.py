@@ -100,7 +100,8 @@ class FusionPolyTracker:
         self._timed("predict", self._predict, tick, cameras)
         if tick.sync:
             self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
-            self._timed("health", self._observe_health, tick, raw_cameras)
+            if self._health_settings.enabled:
+                self._timed("health", self._observe_health, tick, raw_cameras)
         else:
             self._async(tick, cameras)
         out = self._timed("lifecycle", self._finish, tick.sync)

@@ -40,3 +40,15 @@ def test_camera_share_of_the_gt_boxes():
     d = dataset()
     shares = {c: camera_share(d.root, "v1.0-trainval", "val", c) for c in ("CAM_FRONT", "CAM_BACK")}
     assert 0.1 < shares["CAM_FRONT"] < 0.5 and 0.05 < shares["CAM_BACK"] < 0.5
+
+
+def test_plot_of_amota_against_extrinsic_error(tmp_path):
+    import json
+
+    from fusion_poly_ros.bags.robustness import plot_extrinsic_curves
+    for name, a in (("a", 0.8), ("b", 0.7)):
+        rows = [{"name": r.condition.name, "amota": r.amota, "faults": vars(r.condition.faults)}
+                for r in _rows(a, a - 0.2, a - 0.02, a - 0.01, a - 0.05, a - 0.1)]
+        (tmp_path / f"{name}.json").write_text(json.dumps(rows))
+    plot_extrinsic_curves([("before", tmp_path / "a.json"), ("after", tmp_path / "b.json")], tmp_path / "p.png")
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

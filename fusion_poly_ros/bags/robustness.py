@@ -121,3 +121,25 @@ def markdown_table(rows: Sequence[RobustnessRow]) -> str:
         cells += ["–" if v != v else f"{100 * v:.1f}" for v in (r.per_class[k] for k in CLASSES)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def plot_extrinsic_curves(runs: Sequence[tuple[str, str | Path]], out_png: str | Path) -> None:
+    """AMOTA against the rotation error (std per axis, degrees) of each robustness.json given as (label, path):
+    the nominal row at 0 and the extrinsic rows."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, path in runs:
+        rows = json.loads(Path(path).read_text())
+        pts = sorted((r["faults"]["rot_std"] / DEG, 100 * r["amota"]) for r in rows
+                     if r["name"] == "nominal" or r["name"].startswith("extrinsic"))
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
+    ax.set_xlabel("extrinsic rotation error, std per camera axis (deg)")
+    ax.set_ylabel("AMOTA (%)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)

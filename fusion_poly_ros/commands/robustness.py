@@ -22,13 +22,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "extrinsic_0.1rad); the loss is against the first one")
     parser.add_argument("--seed", type=int, default=0, help="seed of the extrinsic errors (per bag and camera)")
     parser.add_argument("--jobs", type=int, default=1, help="parallel processes for replays and evaluations")
+    parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("LABEL", "JSON"),
+                        help="another run's robustness.json to draw beside this one in robustness.png (repeatable)")
+    parser.add_argument("--label", default="this run", help="this run's label in robustness.png")
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fusion_poly_ros.bags.replay import tracker_config
-    from fusion_poly_ros.bags.robustness import conditions, markdown_table, run_robustness
+    from fusion_poly_ros.bags.robustness import conditions, markdown_table, plot_extrinsic_curves, run_robustness
     from fusion_poly_ros.core.types import CAMERAS
     from fusion_poly_ros.errors import UserError
 
@@ -45,4 +48,8 @@ def run(args: argparse.Namespace) -> int:
                            tracker_config(args.config), jobs=args.jobs, seed=args.seed, rows=rows)
     print(markdown_table(table))
     print(f"robustness: wrote {Path(args.out) / 'robustness.md'}")
+    if args.compare:
+        plot_extrinsic_curves([*map(tuple, args.compare), (args.label, Path(args.out) / "robustness.json")],
+                              Path(args.out) / "robustness.png")
+        print(f"robustness: wrote {Path(args.out) / 'robustness.png'}")
     return 0

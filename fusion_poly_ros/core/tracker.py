@@ -147,7 +147,7 @@ class FusionPolyTracker:
             if grow_cov:
                 Q = self._noise[model][0][tr.label[idx]] * q_scale
                 tr.P[np.ix_(idx, range(d), range(d))] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
-        tr.covered = self._coverage(self._track_output(np.arange(len(tr)))[0], cameras)
+        tr.covered = self._track_coverage(cameras)
         tr.score = self.life.predict(tr.score, tr.label, tick.sync, tr.covered)
         tr.age += 1
         if tick.sync:
@@ -199,11 +199,11 @@ class FusionPolyTracker:
         idx = scale_nms_index(dets, p, self.cfg.association["nms_gate"])
         return dets.subset(idx), covered[idx]
 
-    def _coverage(self, boxes: np.ndarray, cameras: tuple[CameraView, ...]) -> np.ndarray:
-        """Which boxes a tick camera could see (all of them with the coverage switch off)."""
+    def _track_coverage(self, cameras: tuple[CameraView, ...]) -> np.ndarray:
+        """Which predicted tracks a tick camera could see (all of them with the coverage switch off)."""
         if not self.cfg.switches["coverage"]:
-            return np.ones(len(boxes), bool)
-        return covered(boxes, cameras, self.gaam.integer_projection)
+            return np.ones(len(self.tracks), bool)
+        return covered(self._track_output(np.arange(len(self.tracks)))[0], cameras, self.gaam.integer_projection)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches["facm"]:

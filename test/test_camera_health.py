@@ -1,16 +1,20 @@
 """Camera health: recovering a known rotation error from a synthetic stream, coarse matching at large errors,
 exclusion of a camera that matches nothing and its return once its calibration is fixed."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fusion_poly_ros.core.camera_health import (CORRECTING, EXCLUDED, OK, CameraHealth, HealthSettings,
-                                                 corrected_view, fit_rotation, rotation_angle)
+from fusion_poly_ros.core.camera_health import (CORRECTING, EXCLUDED, OK, CameraHealth, corrected_view,
+                                                 fit_rotation, rotation_angle)
+from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CameraView, Detections2D
 from scene import load_rig
 
 CAR = 2
+SETTINGS = replace(default_config().camera_health, enabled=True)      # the shipped thresholds, switched on
 
 
 def _front():
@@ -66,7 +70,7 @@ def test_fit_rotation_solves_the_wahba_problem_with_outliers():
 
 def test_a_known_small_rotation_error_is_recovered_within_0_2_degrees():
     rotvec = np.radians([0.8, -1.2, 0.6])
-    health = CameraHealth(HealthSettings())
+    health = CameraHealth(SETTINGS)
     states = _run(health, _stream(rotvec, 12))
     assert states[-1] == CORRECTING
     assert _error_deg(health, rotvec) < 0.2
@@ -77,7 +81,7 @@ def test_a_known_small_rotation_error_is_recovered_within_0_2_degrees():
 
 def test_a_0_1_rad_error_is_excluded_first_then_corrected():
     rotvec = np.array([0.03, 0.09, -0.03])                   # 0.1 rad: about 125 px at the image centre
-    health = CameraHealth(HealthSettings())
+    health = CameraHealth(SETTINGS)
     states = _run(health, _stream(rotvec, 12, seed=2))
     assert states[0] == EXCLUDED and states[-1] == CORRECTING
     assert _error_deg(health, rotvec) < 0.2
@@ -89,19 +93,19 @@ def test_a_0_1_rad_error_is_excluded_first_then_corrected():
 
 
 def test_a_camera_that_matches_nothing_is_excluded_and_comes_back_when_fixed():
-    health = CameraHealth(HealthSettings())
+    health = CameraHealth(SETTINGS)
     rotvec = np.array([0.0, 0.5, 0.0])                       # far beyond the search: nothing matches
     states = _run(health, _stream(rotvec, 14, seed=4, stated_fixed_after=6))
     assert states[2:6] == [EXCLUDED] * 4
     view = next(_stream(rotvec, 1, seed=5))[0]
     assert states[-1] == OK and health.cameras["CAM_FRONT"].correction_deg == 0.0
-    excluded = CameraHealth(HealthSettings())
+    excluded = CameraHealth(SETTINGS)
     _run(excluded, _stream(rotvec, 4, seed=6))
     assert excluded.apply((view,)) == ()                     # left out of the tick while excluded
 
 
 def test_a_correct_camera_stays_ok_and_untouched():
-    health = CameraHealth(HealthSettings())
+    health = CameraHealth(SETTINGS)
     states = _run(health, _stream(np.zeros(3), 10, seed=7))
     assert set(states) == {OK}
     view = next(_stream(np.zeros(3), 1))[0]

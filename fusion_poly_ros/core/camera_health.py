@@ -21,30 +21,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .assignment import match_image_boxes
+from .config import HealthSettings
 from .geometry import corners
 from .projection import camera_points, project_into
 from .types import CameraView
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
-
-
-@dataclass(frozen=True)
-class HealthSettings:
-    """Thresholds of the estimator (pixels are image pixels of the camera)."""
-
-    enabled: bool = True
-    window: int = 300                 # pairs kept per camera (newest)
-    min_pairs: int = 12               # pairs needed before a correction is fitted
-    min_score: float = 0.5            # tracks used: updated by LiDAR at this tick, score at least this
-    match_iou: float = 0.3            # IoU needed at the coarse offset for a pair
-    search_px: float = 300.0          # coarse offset search range (each axis)
-    bin_px: float = 24.0              # coarse offset vote bin
-    fit_px: float = 8.0               # residual that counts as fitted (median, px)
-    exclude_px: float = 20.0          # residual above which the camera is excluded (median, px)
-    min_match_rate: float = 0.2       # fewer matched than this share of the tracks it should see: excluded
-    rate_ticks: int = 10              # sync ticks over which the match rate is taken (at least 6 tracks)
-    min_correction_deg: float = 0.15  # a smaller fitted correction is not applied
-    max_correction_deg: float = 12.0  # a larger one is not trusted
 
 
 @dataclass
@@ -73,7 +55,7 @@ class CameraHealthState:
 class CameraHealth:
     """Per-camera extrinsic correction and exclusion (see the module docstring)."""
 
-    def __init__(self, settings: HealthSettings = HealthSettings()):
+    def __init__(self, settings: HealthSettings):
         self.s = settings
         self.cameras: dict[str, CameraHealthState] = {}
         self.changes: deque[tuple[str, str, str]] = deque(maxlen=64)   # (camera, old, new state) for the caller

@@ -25,12 +25,12 @@ class Lifecycle:
 
     def __init__(self, cfg: TrackerConfig):
         self.cfg = cfg
-        self.on = cfg.switches["fate"]
+        self.on = cfg.switches.fate
         p = cfg.classes
         self.sigma = {True: p.sigma_sync, False: p.sigma_async}
         self.alpha, self.beta, self.theta_del = p.alpha, p.beta, p.theta_del
-        self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline["max_age"])
-        self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline["min_hit"])
+        self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline.max_age)
+        self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline.min_hit)
         self.score_decay = p.score_decay
         self.sigma_uncovered = {True: p.sigma_sync_uncovered, False: np.ones(len(p.sigma_sync))}
         self.theta_del_uncovered = p.theta_del_uncovered

@@ -47,12 +47,12 @@ def test_camera_states_on_diagnostics_and_each_change_logged_once(context, tmp_p
                  ("CAM_FRONT/info", encode_camera_info(front.K, 1600, 900, "CAM_FRONT", 0.0, TYPES)),
                  ("CAM_FRONT/ext", encode_extrinsics(wrong, "base_link", "CAM_FRONT", 0.0, TYPES)))
         rig.send(*[("odom", encode_odometry(t, np.eye(4), "map", "base_link", TYPES))
-                   for t in np.round(np.arange(0.0, 4.01, 0.1), 2)])
+                   for t in np.round(np.arange(10.0, 14.01, 0.1), 2)])
         cars = _cars()
         box2d, valid = project_boxes(cars, front.K, np.linalg.inv(front.cam_to_ego), 1600, 900)
         rows = [list(b) + [0.0, 0.0, 0.9, CAR] for b in cars]
         for k in range(8):
-            t = 0.5 * k
+            t = 10.0 + 0.5 * k               # stamps near 0 are implausible and dropped
             rig.send(("lidar", table3d(rows, t)), ("CAM_FRONT", table2d(box2d[valid], t, "CAM_FRONT")),
                      ("CAM_BACK", table2d(np.zeros((0, 4)), t, "CAM_BACK")))
         rig.spin_until(lambda: len(rig.tracks) == 8)

@@ -2,12 +2,12 @@
 
 One `fusion_poly_node` subprocess (reliable input QoS, so every message sent is delivered and must be accounted
 for) is fed, in this order:
-  warm-up        nuScenes density (bench_scenes "nuscenes"), 20 Hz LiDAR + 6 cameras at 12 Hz, 3 s;
+  warm-up        nuScenes density (bench.scenes "nuscenes"), 20 Hz LiDAR + 6 cameras at 12 Hz, 3 s;
   camera stops   the same stream for 3 s more without one camera;
   oversized      3D tables of 10 000 and 200 000 rows, a 10 000-row camera table;
   malformed      PointCloud2, Odometry, CameraInfo and extrinsics variants that cannot be decoded or are invalid;
   stamp storm    LiDAR and camera messages stamped 0, negative, int32-max, NaN-free garbage and repeats;
-  3x density     bench_scenes "dense" (~3x the detections) for `load_seconds` at half the nuScenes rates;
+  3x density     bench.scenes "dense" (~3x the detections) for `load_seconds` at half the nuScenes rates;
   player killed  `fusion-poly play` of the repository's sample bag, killed (SIGKILL) mid-bag, then played again
                  with --wait-for-subscribers (which returns at once when the node subscribes to every topic);
   SIGINT         while the node works on a 10 000-row table: it must exit, promptly and with status 0.
@@ -33,9 +33,9 @@ from msg_adapters import (encode_camera_info, encode_detections2d, encode_detect
                           encode_odometry, get_msg_types)
 from msg_adapters import topics as node_topics
 
-from fusion_poly_ros.bench_scenes import SCENARIOS, Scene
+from fusion_poly_ros.bench.node import EGO, T0, WORLD, Bench, Outgoing, _diagnostic_values, build_stream
+from fusion_poly_ros.bench.scenes import SCENARIOS, Scene
 from fusion_poly_ros.core.types import Detections2D, Detections3D
-from fusion_poly_ros.node_bench import EGO, T0, WORLD, Bench, Outgoing, _diagnostic_values, build_stream
 from fusion_poly_ros.tools.common import ros_session
 
 REPO_BAG = Path(__file__).resolve().parent.parent / "bags" / "scene-0003"

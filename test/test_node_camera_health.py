@@ -12,7 +12,7 @@ import yaml  # noqa: E402
 
 from msg_adapters import encode_camera_info, encode_extrinsics, encode_odometry  # noqa: E402
 
-from fusion_poly_ros.bench_scenes import load_rig  # noqa: E402
+from fusion_poly_ros.bench.scenes import load_rig  # noqa: E402
 from fusion_poly_ros.core.config import default_config  # noqa: E402
 from fusion_poly_ros.core.projection import project_boxes  # noqa: E402
 from test_node_robustness import CAR, RELIABLE, TYPES, Rig, diagnostics_values, table2d, table3d  # noqa: E402

@@ -49,9 +49,10 @@ from fusion_poly_ros.bags.layout import GT_TOPIC, SAMPLE_TOKEN_TOPIC  # noqa: E4
 from fusion_poly_ros.core.config import ConfigError  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
 from fusion_poly_ros.node_diagnostics import (ERROR, WARN, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
-                                              StatusEntry, drop_status, flatten_counts, fmt, input_status,
-                                              tick_status)
-from fusion_poly_ros.node_guard import ERROR as LOG_ERROR, WARN as LOG_WARN, TickWatch, log_safely  # noqa: E402
+                                              StatusEntry, camera_statuses, drop_status, flatten_counts, fmt,
+                                              input_status, tick_status)
+from fusion_poly_ros.node_guard import (ERROR as LOG_ERROR, INFO as LOG_INFO, WARN as LOG_WARN,  # noqa: E402
+                                        TickWatch, log_safely)
 from fusion_poly_ros.node_settings import PARAMETERS, NodeSettings, SettingsError, settings_from_values  # noqa: E402
 from fusion_poly_ros.pipeline import Pipeline, TrackedTick, decode_error_key, load_tracker_config  # noqa: E402
 
@@ -216,6 +217,8 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _publish(self, done: list[TrackedTick]) -> None:
+        if done:
+            self._log_camera_states()
         for t in done:
             stamp, tracks = t.tick.stamp, t.tracks
             self.tracks_pub.publish(encode_tracks(tracks, stamp, self.settings.world_frame, self.types, self.classes))
@@ -225,6 +228,16 @@ class FusionPolyNode(Node):
                 self.vision_pub.publish(encode_tracks_detection3d_array(tracks, stamp, self.settings.world_frame,
                                                                         self.types))
             self._publish_markers(tracks, stamp)
+
+    def _log_camera_states(self) -> None:
+        """Log every camera-health state change once (ok / correcting / excluded)."""
+        health = self.pipeline.tracker.health
+        while health.changes:
+            cam, old, new = health.changes.popleft()
+            h = health.report()[cam]
+            text = (f"camera {cam}: {old} -> {new} (reprojection {h['reprojection_px']:.1f} px, correction "
+                    f"{h['correction_deg']:.2f} deg, {h['pairs']} pairs, match rate {h['match_rate']:.2f})")
+            log_safely(self.get_logger(), LOG_WARN if new == "excluded" else LOG_INFO, text)
 
     def _publish_markers(self, tracks: Tracks, stamp: float) -> None:
         if self.markers_pub.get_subscription_count() == 0:
@@ -250,7 +263,7 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> list[StatusEntry]:
-        """The three statuses: inputs, drops by reason, ticks/latency/tracks."""
+        """Inputs, drops by reason, ticks/latency/tracks, and one status per camera the health estimator saw."""
         drops = self.drop_counts()
         p = self.pipeline
         entries = [
@@ -259,6 +272,7 @@ class FusionPolyNode(Node):
             tick_status(f"{self.get_name()}: ticks", dict(p.events), self.latency, len(self.last_tracks),
                         extra=[("live_tracks", len(p.tracker.tracks)), *sorted(
                             flatten_counts("tracker", p.tracker_stats()).items())]),
+            *camera_statuses(self.get_name(), p.tracker.health.report()),
         ]
         if drops.get("tracker_error", 0) or any(k.startswith("internal_error") for k in drops):
             entries[1].level = ERROR

@@ -18,6 +18,7 @@ from msg_adapters import (DecodeError, MarkerPublisherState, decode_camera_info,
 from fusion_poly_ros.core.config import ConfigError, TrackerConfig
 from fusion_poly_ros.core.types import CAMERAS, Tracks
 from fusion_poly_ros.errors import UserError
+from fusion_poly_ros.faults import SensorFaults
 from fusion_poly_ros.node_diagnostics import flatten_counts
 from fusion_poly_ros.nuscenes.formats import tracking_records, write_submission
 from fusion_poly_ros.pipeline import (Pipeline, PipelineSettings, TrackedTick, decode_error_key,
@@ -27,6 +28,7 @@ from fusion_poly_ros.threads import single_blas
 from . import layout
 from .bagio import (BagMessage, ReadMessage, check_output_path, find_bags, read_messages, rosbags_types, topics_of,
                     write_mcap)
+from .faults import apply_faults
 
 DECODERS: dict[str, Callable[[Any], Any]] = {
     "lidar": decode_detections3d, "detections_2d": decode_detections2d, "odometry": decode_odometry,
@@ -40,6 +42,8 @@ class ReplaySettings:
 
     pipeline: PipelineSettings = PipelineSettings()
     keep_ticks: bool = False
+    faults: SensorFaults = SensorFaults()                       # applied to the bag's messages (robustness)
+    fault_seed: int = 0
 
 
 @dataclass
@@ -176,6 +180,8 @@ def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings
     t0 = time.perf_counter()
     messages = list(read_messages(bag))
     _require_lidar(bag, messages)
+    if settings.faults != SensorFaults():
+        messages = apply_faults(messages, settings.faults, settings.fault_seed, str(bag))
     cameras = [c for c in CAMERAS if any(m.topic == layout.camera_topic(c, "detections_2d") for m in messages)]
     topics = _Topics(CAMERAS)
     messages.sort(key=lambda m: (m.log_time, topics.rank.get(m.topic, 99)))

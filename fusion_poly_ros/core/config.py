@@ -74,6 +74,7 @@ class Switches:
     facm: bool = _flag()
     fate: bool = _flag()
     gaam: bool = _flag()
+    coverage: bool = _flag()     # uncovered boxes judged as LiDAR-only (*_uncovered); off = the official rule
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,25 @@ class Baseline:
     min_hit: int = _count(1, 1000)
 
 
+@dataclass(frozen=True)
+class HealthSettings:
+    """Camera health: pairs kept, matching (coarse offset vote, IoU), fit acceptance and exclusion thresholds."""
+
+    enabled: bool = _flag()
+    window: int = _count(1, 100000)                       # pairs kept per camera
+    min_pairs: int = _count(3, 100000)                    # pairs before a correction is fitted
+    min_score: float = _number(0, 1)                      # tracks used: LiDAR-updated, at least this score
+    match_iou: float = _number(0, 1, above=True)
+    search_px: float = _number(0, 10000, above=True)      # coarse offset search range per axis
+    bin_px: float = _number(0, 1000, above=True)          # coarse offset vote bin
+    fit_px: float = _number(0, 1000, above=True)          # median residual under which a fit is applied
+    exclude_px: float = _number(0, 10000, above=True)     # median residual above which the camera is excluded
+    min_match_rate: float = _number(0, 1)
+    rate_ticks: int = _count(1, 10000)
+    min_correction_deg: float = _number(0, 90)
+    max_correction_deg: float = _number(0, 90)
+
+
 @dataclass(frozen=True, eq=False)
 class ClassParams:
     """Per-class parameters indexed by class id: read-only arrays (int64 or float64), strings as tuples."""
@@ -148,10 +168,14 @@ class ClassParams:
     min_hit: np.ndarray = _count(1, 1000)
     score_decay: np.ndarray = _number(0, 1)
     camera_rel_std: np.ndarray = _number(0, 10)           # image-plane update: bound std per px of box extent
+    sf_thre_3d_uncovered: np.ndarray = _number(0, 1)      # where no delivering camera covers the box
+    sigma_sync_uncovered: np.ndarray = _number(0, 1)
+    theta_del_uncovered: np.ndarray = _number(0, 1)
 
 
 SECTIONS: dict[str, type] = {"switches": Switches, "timing": Timing, "gaam": GaamSettings,
-                             "association": Association, "fate": Fate, "baseline": Baseline}
+                             "association": Association, "fate": Fate, "baseline": Baseline,
+                             "camera_health": HealthSettings}
 COMPAT_SPEC = Spec(bool)
 
 
@@ -166,6 +190,7 @@ class TrackerConfig:
     association: Association
     fate: Fate
     baseline: Baseline
+    camera_health: HealthSettings
     classes: ClassParams
     source: str = "<dict>"
 

@@ -38,26 +38,41 @@ class Lifecycle:
         self.max_age = p.max_age if self.on else np.full(len(p.max_age), cfg.baseline.max_age)
         self.min_hit = p.min_hit if self.on else np.full(len(p.min_hit), cfg.baseline.min_hit)
         self.score_decay = p.score_decay
+        self.sigma_uncovered = {True: p.sigma_sync_uncovered, False: np.ones(len(p.sigma_sync))}
+        self.theta_del_uncovered = p.theta_del_uncovered
 
-    def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray) -> np.ndarray:
-        return fused_score(s3d, s2d, self.alpha[label]) if self.on else s3d.copy()
+    def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray,
+                    covered: np.ndarray | None = None) -> np.ndarray:
+        """Fused score at birth; an uncovered detection keeps its 3D score (a missing 2D box is no evidence)."""
+        return fused_score(s3d, s2d, self._alpha(label, covered)) if self.on else s3d.copy()
 
-    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool, e: float | None = None) -> np.ndarray:
+    def predict(self, score: np.ndarray, label: np.ndarray, sync: bool, e: float | None = None,
+                covered: np.ndarray | None = None) -> np.ndarray:
         """Prior scores; e: the official mid frames the tick stands for (see the module docstring; default 1 at
-        async ticks, 0 at sync ticks)."""
+        async ticks, 0 at sync ticks). Tracks no camera covers decay by `sigma_sync_uncovered` at sync ticks and
+        not at all for mid frames (nothing could observe them there)."""
         if self.on:
             e = (0.0 if sync else 1.0) if e is None else e
+            sync_factor = self.sigma[True][label] if sync else 1.0
             decay = self.sigma[False][label] ** e
-            return (self.sigma[True][label] * decay if sync else decay) * score
+            if covered is not None:
+                if sync:
+                    sync_factor = np.where(covered, sync_factor, self.sigma_uncovered[True][label])
+                decay = np.where(covered, decay, 1.0)
+            return sync_factor * decay * score
         if not sync:
             return score.copy()
         return np.maximum(score - self.score_decay[label], 0.0)
 
-    def observe_3d(self, s_pred, s3d, s2d, label) -> np.ndarray:
-        """Posterior score for a sync match with a 3D box (s2d = 0 for pure 3D)."""
+    def observe_3d(self, s_pred, s3d, s2d, label, covered: np.ndarray | None = None) -> np.ndarray:
+        """Posterior score for a sync match with a 3D box (s2d = 0 for pure 3D; no 2D term where uncovered)."""
         if not self.on:
             return s3d.copy()
-        return noisy_or(s_pred, fused_score(s3d, s2d, self.alpha[label]))
+        return noisy_or(s_pred, fused_score(s3d, s2d, self._alpha(label, covered)))
+
+    def _alpha(self, label: np.ndarray, covered: np.ndarray | None) -> np.ndarray:
+        alpha = self.alpha[label]
+        return alpha if covered is None else np.where(covered, alpha, 1.0)
 
     def observe_2d(self, s_pred, s2d, label, sync: bool, e: float = 1.0) -> np.ndarray:
         """Posterior score for a camera-only match: (1 - alpha) s2D at sync ticks, 1 - (1 - beta s2D)^e at async
@@ -69,11 +84,14 @@ class Lifecycle:
         return noisy_or(s_pred, 1.0 - (1.0 - self.beta[label] * s2d) ** e)
 
     def dead(self, score_sum: np.ndarray, n_records: np.ndarray, miss: np.ndarray, hits: np.ndarray,
-             label: np.ndarray) -> np.ndarray:
-        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average;
-        n_records: the records' total weight."""
+             label: np.ndarray, covered: np.ndarray | None = None) -> np.ndarray:
+        """Tracks to delete: too many missed sync ticks, a tentative track missed, or (FATE) a low average
+        (below `theta_del_uncovered` for tracks no camera covers now); n_records: the records' total weight."""
         dead = miss >= self.max_age[label]
         dead |= (hits < self.min_hit[label]) & (miss > 0)
         if self.on:
-            dead |= score_sum / np.maximum(n_records, 1e-12) < self.theta_del[label]
+            theta = self.theta_del[label]
+            if covered is not None:
+                theta = np.where(covered, theta, self.theta_del_uncovered[label])
+            dead |= score_sum / np.maximum(n_records, 1e-12) < theta
         return dead

@@ -4,6 +4,7 @@
   ros__parameters:
     use_sim_time: false
     tracker_config: ""            # tracker YAML: path or file name in config/ ("" = nuscenes.yaml)
+    input_format: table           # table (PointCloud2 detection tables) or vision_msgs (Detection3D/2DArray)
     cameras: [CAM_FRONT, CAM_FRONT_RIGHT, CAM_BACK_RIGHT, CAM_BACK, CAM_BACK_LEFT, CAM_FRONT_LEFT]
     class_names: [bicycle, bus, car, motorcycle, pedestrian, trailer, truck]   # wire class_id -> name
     frames:

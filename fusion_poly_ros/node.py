@@ -105,11 +105,12 @@ class FusionPolyNode(Node):
         s = self.settings
         inputs = _qos(s.input_reliability, "volatile", s.input_depth)
         latched = _qos("reliable", "transient_local", 5)
-        self._subscribe(PointCloud2, s.topics["detections_3d"], inputs, self._on_lidar)
+        det3d_type, det2d_type = self._detection_types()
+        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, self._on_lidar)
         self._subscribe(Odometry, s.topics["ego_pose"], _qos(s.input_reliability, "volatile", s.pose_depth),
                         self._on_odometry)
         for cam in s.cameras:
-            self._subscribe(PointCloud2, s.camera_topic("detections_2d", cam), inputs,
+            self._subscribe(det2d_type, s.camera_topic("detections_2d", cam), inputs,
                             lambda msg, cam=cam: self._on_camera(cam, msg))
             self._subscribe(CameraInfo, s.camera_topic("camera_info", cam),
                             _qos("reliable", s.camera_info_durability, 5),
@@ -133,6 +134,15 @@ class FusionPolyNode(Node):
         # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
         self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics, busy=False),
                           clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
+
+    def _detection_types(self) -> tuple[type, type]:
+        """Message types of the 3D and 2D detection subscriptions (the input_format parameter)."""
+        if self.settings.input_format == "table":
+            return PointCloud2, PointCloud2
+        if not has_vision_msgs(self.types):
+            raise SettingsError("input_format: vision_msgs needs the vision_msgs package, which is not importable")
+        return (self.types.get("vision_msgs/msg/Detection3DArray"),
+                self.types.get("vision_msgs/msg/Detection2DArray"))
 
     def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None],
                    raw: bool = False) -> None:

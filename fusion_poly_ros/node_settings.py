@@ -23,6 +23,7 @@ _D = PipelineSettings()
 CAMERA_PLACEHOLDER = "{camera}"
 RELIABILITIES = ("best_effort", "reliable")
 DURABILITIES = ("volatile", "transient_local")
+INPUT_FORMATS = ("table", "vision_msgs")
 
 # name, default, description (every parameter is read-only: restart the node to change one)
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (
@@ -31,10 +32,12 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ("class_names", list(CLASSES), "wire class list: class_id k on the wire means class_names[k]"),
     ("frames.world", _D.world_frame, "fixed frame of the ego pose; tracks are published in it"),
     ("frames.ego", _D.ego_frame, "vehicle frame: 3D detections in it are moved to world with the ego pose"),
-    ("topics.detections_3d", default_topics.DETECTIONS_3D, "3D detection table (PointCloud2)"),
+    ("input_format", "table", "detection inputs: table (PointCloud2 detection tables) or vision_msgs "
+     "(vision_msgs/Detection3DArray and Detection2DArray; needs the vision_msgs package)"),
+    ("topics.detections_3d", default_topics.DETECTIONS_3D, "3D detections (see input_format)"),
     ("topics.ego_pose", default_topics.EGO_POSE, "ego pose (nav_msgs/Odometry, world <- ego)"),
     ("topics.detections_2d", default_topics.camera_topic(CAMERA_PLACEHOLDER, "detections_2d"),
-     "per-camera 2D detection table (PointCloud2); {camera} is replaced by the camera name"),
+     "per-camera 2D detections (see input_format); {camera} is replaced by the camera name"),
     ("topics.camera_info", default_topics.camera_topic(CAMERA_PLACEHOLDER, "camera_info"),
      "per-camera sensor_msgs/CameraInfo; {camera} is replaced by the camera name"),
     ("topics.extrinsics", default_topics.camera_topic(CAMERA_PLACEHOLDER, "extrinsics"),
@@ -71,6 +74,7 @@ class NodeSettings:
     class_names: tuple[str, ...]
     world_frame: str
     ego_frame: str
+    input_format: str
     topics: dict[str, str]
     sync_tolerance: float
     async_window: float
@@ -120,6 +124,8 @@ def settings_from_values(values: dict[str, Any], extrinsics: dict[str, Sequence[
     _require(values["limits.tick_budget"] > 0, "limits.tick_budget", "must be > 0", values["limits.tick_budget"])
     _require(values["qos.input_reliability"] in RELIABILITIES, "qos.input_reliability",
              f"must be one of {RELIABILITIES}", values["qos.input_reliability"])
+    _require(values["input_format"] in INPUT_FORMATS, "input_format", f"must be one of {INPUT_FORMATS}",
+             values["input_format"])
     _require(values["qos.camera_info_durability"] in DURABILITIES, "qos.camera_info_durability",
              f"must be one of {DURABILITIES}", values["qos.camera_info_durability"])
     try:
@@ -129,6 +135,7 @@ def settings_from_values(values: dict[str, Any], extrinsics: dict[str, Sequence[
     return NodeSettings(
         tracker_config=str(values["tracker_config"]), cameras=cameras, class_names=classes.names,
         world_frame=str(values["frames.world"]), ego_frame=str(values["frames.ego"]),
+        input_format=str(values["input_format"]),
         topics={k.split(".", 1)[1]: str(v) for k, v in values.items() if k.startswith("topics.")},
         sync_tolerance=float(values["buffer.sync_tolerance"]), async_window=float(values["buffer.async_window"]),
         max_latency=float(values["buffer.max_latency"]), reset_jump=float(values["buffer.reset_jump"]),

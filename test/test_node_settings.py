@@ -16,6 +16,8 @@ import yaml
 rclpy = pytest.importorskip("rclpy")
 
 
+from rclpy.parameter import Parameter  # noqa: E402
+
 from fusion_poly_ros.node import FusionPolyNode  # noqa: E402
 from fusion_poly_ros.node_settings import PARAMETERS, SettingsError, settings_from_values  # noqa: E402
 
@@ -77,6 +79,7 @@ def test_params_file_overrides_reach_the_settings(context, tmp_path):
     ("qos.input_depth", 0, "qos.input_depth: must be >= 1"),
     ("qos.input_reliability", "sometimes", "qos.input_reliability: must be one of"),
     ("qos.camera_info_durability", "forever", "qos.camera_info_durability: must be one of"),
+    ("input_format", "json", "input_format: must be one of"),
     ("class_names", ["car", "car"], "class_names: class names must be unique"),
 ])
 def test_bad_parameter_values_name_the_parameter(name, value, message):
@@ -120,3 +123,20 @@ def test_entry_point_stops_cleanly_on_sigint():
             proc.kill()
     assert proc.returncode == 0
     assert "Traceback" not in err and "Error" not in err
+
+
+def test_vision_msgs_input_subscribes_detection_arrays_or_names_the_missing_package(context):
+    overrides = [Parameter("input_format", value="vision_msgs"), Parameter("cameras", value=["CAM_FRONT"])]
+    try:
+        import vision_msgs.msg  # noqa: F401
+    except ImportError:
+        with pytest.raises(SettingsError, match="input_format: vision_msgs needs the vision_msgs package"):
+            FusionPolyNode(context=context, parameter_overrides=overrides)
+        return
+    node = FusionPolyNode(context=context, parameter_overrides=overrides)
+    try:
+        types = {s.topic_name: s.msg_type.__name__ for s in node.subscriptions}
+        assert types["/lidar/detections"] == "Detection3DArray"
+        assert types["/CAM_FRONT/detections"] == "Detection2DArray"
+    finally:
+        node.destroy_node()

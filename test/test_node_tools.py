@@ -111,7 +111,7 @@ def test_echo_and_topics_against_live_publishers(node):
     node.create_timer(0.05, lambda: (tracks_pub.publish(encode_tracks(two_tracks(), 12.5, "map", TYPES)),
                                      odom_pub.publish(encode_odometry(3.25, np.eye(4), "map", "base_link", TYPES))))
 
-    out, _ = spin_while(node, cli("topics", "--wait", "3"))
+    out, _ = spin_while(node, cli("topics"))             # waits until discovery settles
     assert "/tools/tracks [sensor_msgs/msg/PointCloud2]" in out.splitlines()
     assert "/tools/odom [nav_msgs/msg/Odometry]" in out.splitlines()
 
@@ -166,3 +166,39 @@ def test_play_delivers_every_message_with_bag_qos_and_clock(node, tmp_path):
     clock = np.array([c.clock.sec + 1e-9 * c.clock.nanosec for c in got["clock"]])
     assert len(clock) > 20 and np.all(np.diff(clock) >= 0)
     assert clock[0] >= node_bag.T0 - 0.2 - 1e-9 and clock[-1] <= stamps[-1] + 1e-9
+
+
+class FakeGraph:
+    """A node whose topic list changes at given (fake) times; `sleep` advances the fake clock."""
+
+    def __init__(self, changes: list[tuple[float, list[str]]]) -> None:
+        self.now, self.changes, self.polls = 0.0, changes, 0
+
+    def clock(self) -> float:
+        return self.now
+
+    def sleep(self, dt: float) -> None:
+        self.now += dt
+
+    def get_topic_names_and_types(self):
+        self.polls += 1
+        names = [names for at, names in self.changes if at <= self.now + 1e-9][-1]
+        return [(n, ["std_msgs/msg/String"]) for n in names]
+
+
+def test_discovery_returns_once_the_topic_list_settled():
+    from fusion_poly_ros.tools.common import discover
+    graph = FakeGraph([(0.0, ["/rosout"]), (0.4, ["/rosout", "/a"]), (1.3, ["/rosout", "/a", "/fusion_poly/tracks"])])
+    topics = discover(graph, wait=10.0, settle=1.0, poll=0.05, clock=graph.clock, sleep=graph.sleep)
+    assert sorted(topics) == ["/a", "/fusion_poly/tracks", "/rosout"]
+    assert graph.now == pytest.approx(2.3, abs=0.051)          # 1 s after the last change, not 10 s
+
+
+def test_discovery_gives_up_after_wait_when_the_list_keeps_changing():
+    from fusion_poly_ros.tools.common import discover
+    graph = FakeGraph([(0.3 * k, [f"/t{i}" for i in range(k + 1)]) for k in range(100)])
+    topics = discover(graph, wait=2.0, settle=1.0, poll=0.05, clock=graph.clock, sleep=graph.sleep)
+    assert graph.now == pytest.approx(2.0, abs=0.051) and len(topics) == 7
+    graph = FakeGraph([(0.0, ["/rosout"])])
+    discover(graph, wait=2.0, settle=0.0, poll=0.05, clock=graph.clock, sleep=graph.sleep)
+    assert graph.now == pytest.approx(2.0, abs=0.051)         # settle 0: the fixed wait

@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, Callable
 
 from fusion_poly_ros.errors import UserError
 
@@ -33,14 +33,21 @@ def absolute_topic(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
-def discover(node: Any, wait: float) -> dict[str, list[str]]:
-    """Topic name -> types seen by `node` after spinning DDS discovery for `wait` seconds."""
-    deadline = time.monotonic() + wait
+def discover(node: Any, wait: float, settle: float = 0.0, poll: float = 0.05,
+             clock: Callable[[], float] = time.monotonic,
+             sleep: Callable[[float], None] = time.sleep) -> dict[str, list[str]]:
+    """Topic name -> types seen by `node`: as soon as the topics (and their types) have not changed for `settle`
+    seconds, at the latest after `wait` seconds of discovery (settle 0: always `wait`)."""
+    start = clock()
+    topics, changed = dict(node.get_topic_names_and_types()), start
     while True:
-        topics = dict(node.get_topic_names_and_types())
-        if time.monotonic() >= deadline:
+        now = clock()
+        if now - start >= wait or (settle > 0 and now - changed >= settle):
             return topics
-        time.sleep(0.05)
+        sleep(poll)
+        seen = dict(node.get_topic_names_and_types())
+        if seen != topics:
+            topics, changed = seen, clock()
 
 
 def wait_for_type(node: Any, topic: str, timeout: float) -> str | None:

@@ -202,3 +202,6 @@ def test_discovery_gives_up_after_wait_when_the_list_keeps_changing():
     graph = FakeGraph([(0.0, ["/rosout"])])
     discover(graph, wait=2.0, settle=0.0, poll=0.05, clock=graph.clock, sleep=graph.sleep)
     assert graph.now == pytest.approx(2.0, abs=0.051)         # settle 0: the fixed wait
+    graph = FakeGraph([(0.0, ["/rosout"]), (1.5, ["/rosout", "/late"])])
+    topics = discover(graph, wait=5.0, settle=1.0, poll=0.05, clock=graph.clock, sleep=graph.sleep)
+    assert "/late" in topics and graph.now == pytest.approx(2.5, abs=0.051)   # own topics alone never settle

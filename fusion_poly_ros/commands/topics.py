@@ -8,8 +8,8 @@ HELP = "list topics with their types (like `ros2 topic list -t`)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--wait", type=float, default=10.0, metavar="S",
-                        help="at most S seconds of DDS discovery (default 10)")
+    parser.add_argument("--wait", type=float, default=5.0, metavar="S",
+                        help="at most S seconds of DDS discovery (default 5)")
     parser.add_argument("--settle", type=float, default=1.0, metavar="S",
                         help="list as soon as the topics have not changed for S seconds (default 1; 0 = always "
                              "wait the full --wait)")

@@ -36,13 +36,14 @@ def absolute_topic(name: str) -> str:
 def discover(node: Any, wait: float, settle: float = 0.0, poll: float = 0.05,
              clock: Callable[[], float] = time.monotonic,
              sleep: Callable[[float], None] = time.sleep) -> dict[str, list[str]]:
-    """Topic name -> types seen by `node`: as soon as the topics (and their types) have not changed for `settle`
-    seconds, at the latest after `wait` seconds of discovery (settle 0: always `wait`)."""
+    """Topic name -> types seen by `node`: once the list (names and types) has changed at least once (other
+    participants found; the first list holds only this node's own topics) and then not for `settle` seconds, at
+    the latest after `wait` seconds of discovery (settle 0: always `wait`)."""
     start = clock()
-    topics, changed = dict(node.get_topic_names_and_types()), start
+    topics, changed = dict(node.get_topic_names_and_types()), None
     while True:
         now = clock()
-        if now - start >= wait or (settle > 0 and now - changed >= settle):
+        if now - start >= wait or (settle > 0 and changed is not None and now - changed >= settle):
             return topics
         sleep(poll)
         seen = dict(node.get_topic_names_and_types())

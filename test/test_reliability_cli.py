@@ -132,12 +132,12 @@ META = {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": Fa
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda d: d["results"]["s1"][1].pop("tracking_score"), "sample s1 box 1: missing field 'tracking_score'"),
-    (lambda d: d["results"]["s1"][0].pop("tracking_id"), "sample s1 box 0: missing field 'tracking_id'"),
-    (lambda d: d.pop("meta"), "'meta' is missing"),
-    (lambda d: d["results"]["s1"][0].update(tracking_score=4.67), "tracking_score must be a number in [0, 1]"),
-    (lambda d: d["results"]["s1"][0].update(rotation=[1.0, 0.0]), "rotation must be 4 finite numbers"),
-    (lambda d: d["results"]["s1"][1].update(tracking_name="tram"), "tracking_name 'tram' is not one of"),
+    (lambda d: d["results"]["s1"][1].pop("tracking_score"), "results['s1'][1].tracking_score: missing field"),
+    (lambda d: d["results"]["s1"][0].pop("tracking_id"), "results['s1'][0].tracking_id: missing field"),
+    (lambda d: d.pop("meta"), "meta: missing, or not a JSON object"),
+    (lambda d: d["results"]["s1"][0].update(tracking_score=4.67), "results['s1'][0].tracking_score: expected a number in [0, 1], got 4.67"),
+    (lambda d: d["results"]["s1"][0].update(rotation=[1.0, 0.0]), "results['s1'][0].rotation: expected 4 finite numbers"),
+    (lambda d: d["results"]["s1"][1].update(tracking_name="tram"), "results['s1'][1].tracking_name: 'tram' is not one of"),
 ])
 def test_eval_names_the_field_and_the_sample(tmp_path, capsys, edit, message):
     data = {"meta": dict(META), "results": {"s1": [dict(BOX), dict(BOX, tracking_id="8")]}}

@@ -29,6 +29,8 @@ from fusion_poly_ros.tracking_eval.matching import Pairs, match_lanes
 from fusion_poly_ros.tracking_eval.metrics import recall_thresholds
 from fusion_poly_ros.tracking_eval.submission import validate_submission
 
+META = {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
+
 N_PERTURBED = 30
 TINY_SCENES, TINY_KEYFRAMES = 1, 10       # a short scene keeps the devkit (the oracle) at seconds per submission
 
@@ -149,7 +151,7 @@ def _score(mode: int, level: float, rng) -> float:
 def oracle(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("oracle")
     base = tmp / "base.json"
-    base.write_text(json.dumps({"meta": {}, "results": gt_submission()}))
+    base.write_text(json.dumps({"meta": META, "results": gt_submission()}))
     return DevkitOracle(tiny_root(), VERSION, SPLIT, base, tmp / "devkit")
 
 
@@ -159,7 +161,7 @@ def tables():
 
 
 def _fast(tables, results: dict) -> tuple[dict, dict]:
-    validate_submission({"meta": {}, "results": results}, "submission", tables.frames.sample_tokens)
+    validate_submission({"meta": META, "results": results}, "submission", tables.frames.sample_tokens)
     return evaluate_arrays(tables, results)
 
 
@@ -236,10 +238,19 @@ def _box(**change):
     ({"s": [_box(tracking_id=str(i)) for i in range(501)]}, r"results\['s'\]: 501 boxes"),
     ({"s": [], "t": []}, r"results\['t'\]: sample not in the evaluated split"),
     ({}, r"results\['s'\]: sample of the split missing"),
+    ({"s": [_box(tracking_score=1.5)]}, r"results\['s'\]\[0\].tracking_score: expected a number in \[0, 1\]"),
+    ({"s": [_box(sample_token="t")]}, r"results\['s'\]\[0\].sample_token: 't' differs from its results key"),
+    ({"s": [{k: v for k, v in _box().items() if k != "velocity"}]}, r"results\['s'\]\[0\].velocity: missing field"),
 ])
 def test_submission_errors_name_the_sample_and_field(results, where):
     with pytest.raises(UserError, match=where):
-        validate_submission({"meta": {}, "results": results}, "sub.json", {"s"})
+        validate_submission({"meta": META, "results": results}, "sub.json", {"s"})
+
+
+@pytest.mark.parametrize("meta, where", [({}, "meta.use_camera"), (dict(META, use_map="no"), "meta.use_map")])
+def test_submission_meta_flags_must_be_booleans(meta, where):
+    with pytest.raises(UserError, match=where):
+        validate_submission({"meta": meta, "results": {"s": [_box()]}}, "sub.json", {"s"})
 
 
 def test_eval_cli_writes_the_devkit_schema_with_either_engine(tmp_path):

@@ -76,8 +76,8 @@ def _evaluate_devkit(results: Path, dataroot, version: str, split: str, out: Pat
                      jobs: int) -> tuple[dict, dict]:
     """(summary, details) from the devkit's TrackingEval, after the shared submission checks."""
     from fusion_poly_ros.tracking_eval.data import split_sample_tokens
-    from fusion_poly_ros.tracking_eval.submission import load_submission, validate_submission
-    validate_submission(load_submission(results), results, split_sample_tokens(dataroot, version, split))
+    from fusion_poly_ros.tracking_eval.submission import load_checked
+    load_checked(results, split_sample_tokens(dataroot, version, split))
     config_factory, TrackingEval = _devkit()
     out.mkdir(parents=True, exist_ok=True)
     cfg = config_factory(EVAL_CONFIG)

@@ -25,8 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fusion_poly_ros.bags.evaluate import CHART_PNG, SUMMARY_JSON, evaluate, format_table
-    from fusion_poly_ros.bags.submission import load_submission
-    load_submission(args.results)
+    from fusion_poly_ros.tracking_eval.submission import load_checked
+    load_checked(args.results)      # before the tables are read: the error is about the file
     result = evaluate(args.results, args.dataroot, args.version, args.split, args.out, verbose=args.verbose,
                       jobs=args.jobs, engine=args.engine)
     print(format_table(result))

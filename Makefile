@@ -15,7 +15,7 @@ $(VPY):
 	$(VPY) -m pip install --upgrade pip
 
 $(STAMP): setup.py setup.cfg package.xml | $(VPY)
-	$(VPY) -m pip install $(ROS_WHEELS) -e '.[test,eval]'
+	$(VPY) -m pip install $(ROS_WHEELS) -e '.[test,eval,tune]'
 	touch $@
 
 # Isolated DDS: localhost-only discovery, a domain id of our own (1..100), logs in a temp dir.

@@ -59,6 +59,14 @@ setup(
             "opencv-python-headless<4.12",
             "numpy<2",
         ],
+        # fusion-poly tune and replay --engine ray. pyarrow (a Ray Tune dependency) is held at 21.0.0: later
+        # releases need numpy 2.
+        "tune": [
+            "ray[tune]==2.60.0",
+            "optuna==5.0.0",
+            "pyarrow==21.0.0",
+            "numpy<2",
+        ],
     },
     zip_safe=False,
     entry_points={

@@ -208,13 +208,18 @@ def replay_job(args: tuple) -> BagResult:
     return replay_bag(*args)
 
 
+ENGINES = ("pool", "ray")
+
+
 def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | Path | None = None,
                 out_bag: str | Path | None = None, jobs: int = 1, settings: ReplaySettings | None = None,
-                progress: bool = False) -> ReplayResult:
-    """Replay bags (bag dirs, .mcap files or directories of bags), scenes in parallel over `jobs` processes.
+                progress: bool = False, engine: str = "pool", address: str | None = None) -> ReplayResult:
+    """Replay bags (bag dirs, .mcap files or directories of bags), scenes in parallel over `jobs` processes
+    (engine "pool") or as Ray tasks (engine "ray": a local Ray with `jobs` CPUs, or the cluster at `address`;
+    the workers read the bags from their paths).
 
     Writes the tracking submission to `out` and, if `out_bag` is given, an MCAP with ~/tracks and ~/markers
-    at every tick. The merge follows the order of the bags, so the output does not depend on `jobs`.
+    at every tick. The merge follows the order of the bags, so the output depends on neither `jobs` nor engine.
     """
     bags = find_bags(paths)
     out = None if out is None else check_output_path(out, "--out")
@@ -222,7 +227,12 @@ def replay_bags(paths: Sequence[str | Path], config: TrackerConfig, out: str | P
     settings = settings or ReplaySettings()
     if out_bag is not None and not settings.keep_ticks:
         settings = replace(settings, keep_ticks=True)
-    results = run_jobs(replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
+    if engine == "ray":            # absolute paths: a Ray worker's working directory is not ours
+        from fusion_poly_ros.tuning.session import ray_map
+        results = ray_map(replay_job, [(str(Path(b).resolve()), config, settings) for b in bags], jobs, address,
+                          progress, "replay")
+    else:
+        results = run_jobs(replay_job, [(str(b), config, settings) for b in bags], jobs, progress, "replay")
     replay = ReplayResult(results, submission_results(results))
     _write_all([(out, lambda p: write_submission(p, replay.results)),
                 (out_bag, lambda p: write_tracks_bag(p, results))])
@@ -267,8 +277,6 @@ def run_jobs(fn, args: list[tuple], jobs: int, progress: bool, desc: str, unit: 
             return out
     finally:
         bar.close()
-
-
 
 
 def submission_results(bags: Sequence[BagResult]) -> dict[str, list[dict]]:

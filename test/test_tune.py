@@ -6,7 +6,7 @@ import csv
 import io
 import json
 import os
-import subprocess
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -28,16 +28,50 @@ PARAMS = ["sf_thre_3d=0.1:0.9", "theta_del=0.02:0.3"]
 TRIALS = 4
 
 
-def _processes_under(path: Path) -> list[int]:
-    """Pids of the processes whose command line names `path` (Ray's session directory is in each)."""
-    out = subprocess.run(["ps", "-eo", "pid=,args="], capture_output=True, text=True).stdout
-    return [int(line.split()[0]) for line in out.splitlines() if str(path) in line and "ps -eo" not in line]
+def _stat(pid: str) -> tuple[int, str] | None:
+    """(parent pid, state) of a process, None if it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()
+    return int(fields[1]), fields[0]
+
+
+def _descendants(root: int) -> set[int]:
+    """Live processes below `root` (Ray's gcs_server, raylet, agents and workers below the test process)."""
+    children: dict[int, list[int]] = {}
+    for p in Path("/proc").iterdir():
+        st = _stat(p.name) if p.name.isdigit() else None
+        if st is not None and st[1] != "Z":
+            children.setdefault(st[0], []).append(int(p.name))
+    found, todo = set(), [root]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            found.add(c)
+            todo.append(c)
+    return found
+
+
+def _ray_processes(root: int) -> set[int]:
+    """The Ray processes below `root` (not, e.g., multiprocessing's resource tracker of the replay pool)."""
+    def is_ray(pid: int) -> bool:
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            return False
+        return cmd.startswith("ray::") or "/site-packages/ray/" in cmd
+    return {p for p in _descendants(root) if is_ray(p)}
+
+
+def _alive(pids: set[int]) -> set[int]:
+    return {p for p in pids if (st := _stat(str(p))) is not None and st[1] != "Z"}
 
 
 _LOOPBACK = {"0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
 
 
-def _listening_addresses(pids: list[int]) -> set[str]:
+def _listening_addresses(pids: set[int]) -> set[str]:
     """Local addresses (hex, as /proc/net/tcp* shows them) of the TCP sockets these processes listen on."""
     inodes = set()
     for pid in pids:
@@ -63,15 +97,18 @@ def ray_temp():
     temp = Path(tempfile.mkdtemp(prefix="fpray-test-"))
     with ray_session(None, 2, temp) as ray:
         assert ray.get([ray.remote(lambda: 1).remote() for _ in range(2)]) == [1, 1]
-        addresses = _listening_addresses(_processes_under(temp))
+        ray_pids = _ray_processes(os.getpid())
+        assert len(ray_pids) >= 4                           # gcs_server, raylet, 2 workers at least
+        addresses = _listening_addresses(ray_pids)
         assert addresses and addresses <= _LOOPBACK         # every server of the local Ray on loopback only
         yield temp
-    deadline = time.monotonic() + 20
-    while _processes_under(temp) and time.monotonic() < deadline:
+        ray_pids |= _ray_processes(os.getpid())
+    deadline = time.monotonic() + 30
+    while _alive(ray_pids) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _processes_under(temp)
+    assert not _alive(ray_pids)                             # nothing left behind, orphans included
     assert token.exists() == had_token
-    subprocess.run(["rm", "-rf", str(temp)], check=True)
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,13 @@ from fusion_poly_ros.core.config import default_config, from_dict
 from fusion_poly_ros.core.coverage import covered
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CLASS_INDEX, Tick
+from fusion_poly_ros.bags import layout
+from fusion_poly_ros.bags.bagio import read_messages
+from fusion_poly_ros.bags.replay import DECODERS
+from fusion_poly_ros.pipeline import Pipeline, PipelineSettings
+import node_bag
 from scene import cameras_at, sync_tick
+from test_pipeline import role
 
 BIKE, CAR = CLASS_INDEX["bicycle"], CLASS_INDEX["car"]
 
@@ -91,3 +97,57 @@ def test_uncovered_tracks_are_deleted_by_their_own_threshold():
     assert len(trk.tracks) == 1
     trk.step(Tick(1.0, True))                                            # uncovered: average < 0.6
     assert len(trk.tracks) == 0
+
+
+def test_a_camera_whose_messages_stop_no_longer_covers_its_area(tmp_path):
+    """Through the Pipeline: CAM_BACK's 2D messages stop at 1.5 s; the buffer leaves it out of later ticks
+    (counted as missing), so the car behind the ego becomes uncovered and is kept, the car ahead stays covered."""
+    bag = node_bag.write_bag(tmp_path / "bag")
+    stop = int((node_bag.T0 + 1.5) * 1e9)
+    back_2d = layout.camera_topic("CAM_BACK", "detections_2d")
+    msgs = sorted((m for m in read_messages(bag) if not (m.topic == back_2d and m.log_time > stop)),
+                  key=lambda m: m.log_time)
+    pipe = Pipeline(_on(), PipelineSettings(cameras=node_bag.CAMERAS))
+    seen = []                    # (time, cameras of the tick, coverage of the track nearest the rear / front car)
+    step = pipe.tracker.step
+
+    def recording_step(tick):                 # one input can complete several ticks: record after each one
+        out = step(tick)
+        t_rel = tick.stamp - node_bag.T0
+        seen.append((t_rel, {c.name for c in tick.cameras}, _covered_near(pipe, t_rel, 1),
+                     _covered_near(pipe, t_rel, 0)))
+        return out
+
+    pipe.tracker.step = recording_step
+    for m in msgs:
+        _feed(pipe, m)
+    pipe.flush()
+    before = [s for s in seen if 0.5 < s[0] < 1.4]
+    after = [s for s in seen if s[0] > 2.0]
+    assert before and after
+    assert all(s[2] == ("CAM_BACK" in s[1]) and s[3] == ("CAM_FRONT" in s[1]) for s in before)
+    assert all(s[1] == {"CAM_FRONT"} and s[2] is False and s[3] is True for s in after)
+    assert pipe.drop_counts().get("buffer.missing_camera.CAM_BACK", 0) > 0
+    assert _covered_near(pipe, node_bag.DURATION - 0.1, 1) is False   # the rear car is still tracked, uncovered
+
+
+def _feed(pipe: Pipeline, m) -> None:
+    """One bag message into the pipeline at its log time, as replay does."""
+    kind, cam = role(m.topic)
+    now, decoded = m.log_time * 1e-9, DECODERS[kind](m.msg)
+    if kind == "camera_info":
+        pipe.camera_info(cam, decoded)
+    elif kind == "extrinsics":
+        pipe.extrinsics(cam, decoded)
+    elif kind == "detections_2d":
+        pipe.camera(cam, decoded, now)
+    else:
+        {"lidar": pipe.lidar, "odometry": pipe.odometry}[kind](decoded, now)
+    pipe.poll(now)
+
+
+def _covered_near(pipe: Pipeline, t: float, obj: int) -> bool | None:
+    """Coverage of the track within 2 m of scripted object `obj` at bag time t (None: no such track)."""
+    tr = pipe.tracker.tracks
+    d = np.linalg.norm(tr.X[:, :2] - node_bag.world_objects(t).boxes[obj, :2], axis=1)
+    return bool(tr.covered[np.argmin(d)]) if len(d) and d.min() < 2.0 else None

@@ -177,14 +177,20 @@ def replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings 
 
 
 def _replay_bag(bag: str | Path, config: TrackerConfig, settings: ReplaySettings) -> BagResult:
-    t0 = time.perf_counter()
-    messages = list(read_messages(bag))
+    return replay_messages(bag, list(read_messages(bag)), config, settings, time.perf_counter())
+
+
+def replay_messages(bag: str | Path, messages: list[ReadMessage], config: TrackerConfig,
+                    settings: ReplaySettings = ReplaySettings(), t0: float | None = None) -> BagResult:
+    """Replay one bag's messages, already read (a grid replays the same messages many times; call it inside
+    `single_blas()` as replay_bag does); `bag` names the scene for the faults and the result."""
+    t0 = time.perf_counter() if t0 is None else t0
     _require_lidar(bag, messages)
     if settings.faults != SensorFaults():
         messages = apply_faults(messages, settings.faults, settings.fault_seed, str(bag))
     cameras = [c for c in CAMERAS if any(m.topic == layout.camera_topic(c, "detections_2d") for m in messages)]
     topics = _Topics(CAMERAS)
-    messages.sort(key=lambda m: (m.log_time, topics.rank.get(m.topic, 99)))
+    messages = sorted(messages, key=lambda m: (m.log_time, topics.rank.get(m.topic, 99)))
     state = _BagReplay(str(bag), cameras, config, settings)
     for m in messages:
         role, camera = topics.role.get(m.topic, ("", ""))

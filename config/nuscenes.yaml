@@ -83,9 +83,10 @@ classes:
     min_hit: 1
     score_decay: 0.24      # baseline (fate off): score -= score_decay per missed tick
     camera_rel_std: 0.07    # image-plane update: bound std per px of box extent (2D noise + track size error)
-    sf_thre_3d_uncovered: 0.15   # pure-3D score filter where no delivering camera covers the box
-    sigma_sync_uncovered: 0.1   # score decay at sync ticks of uncovered tracks (none at async ticks)
-    theta_del_uncovered: 0.05   # theta_del of uncovered tracks
+    sf_thre_3d_uncovered: 0.15   # pure-3D score filter where no delivering camera covers the box; the three
+                                 # *_uncovered keys: LiDAR-only search on 2 seeds (docs/robustness.md)
+    sigma_sync_uncovered: 0.8   # score decay at sync ticks of uncovered tracks (none at async ticks)
+    theta_del_uncovered: 0.08   # theta_del of uncovered tracks
   bus:
     motion_model: CTRV
     sf_thre_3d: 0.25
@@ -107,9 +108,9 @@ classes:
     min_hit: 1
     score_decay: 0.24
     camera_rel_std: 0.05
-    sf_thre_3d_uncovered: 0.15
-    sigma_sync_uncovered: 0.7
-    theta_del_uncovered: 0.05
+    sf_thre_3d_uncovered: 0.0
+    sigma_sync_uncovered: 0.8
+    theta_del_uncovered: 0.04
   car:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -131,9 +132,9 @@ classes:
     min_hit: 1
     score_decay: 0.26
     camera_rel_std: 0.045
-    sf_thre_3d_uncovered: 0.15
-    sigma_sync_uncovered: 0.45
-    theta_del_uncovered: 0.07
+    sf_thre_3d_uncovered: 0.0
+    sigma_sync_uncovered: 0.5
+    theta_del_uncovered: 0.04
   motorcycle:
     motion_model: BICYCLE
     sf_thre_3d: 0.3
@@ -155,9 +156,9 @@ classes:
     min_hit: 1
     score_decay: 0.28
     camera_rel_std: 0.06
-    sf_thre_3d_uncovered: 0.15
-    sigma_sync_uncovered: 0.7
-    theta_del_uncovered: 0.03
+    sf_thre_3d_uncovered: 0.0
+    sigma_sync_uncovered: 0.5
+    theta_del_uncovered: 0.04
   pedestrian:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -179,9 +180,9 @@ classes:
     min_hit: 1
     score_decay: 0.18
     camera_rel_std: 0.07
-    sf_thre_3d_uncovered: 0.15
-    sigma_sync_uncovered: 0.75
-    theta_del_uncovered: 0.15
+    sf_thre_3d_uncovered: 0.05
+    sigma_sync_uncovered: 0.8
+    theta_del_uncovered: 0.04
   trailer:
     motion_model: CV
     sf_thre_3d: 0.0
@@ -204,8 +205,8 @@ classes:
     score_decay: 0.22
     camera_rel_std: 0.06
     sf_thre_3d_uncovered: 0.0
-    sigma_sync_uncovered: 0.65
-    theta_del_uncovered: 0.01
+    sigma_sync_uncovered: 0.8
+    theta_del_uncovered: 0.08
   truck:
     motion_model: CTRV
     sf_thre_3d: 0.3
@@ -228,5 +229,5 @@ classes:
     score_decay: 0.28
     camera_rel_std: 0.05
     sf_thre_3d_uncovered: 0.15
-    sigma_sync_uncovered: 0.2
-    theta_del_uncovered: 0.05
+    sigma_sync_uncovered: 0.1
+    theta_del_uncovered: 0.04

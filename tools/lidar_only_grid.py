@@ -3,6 +3,7 @@ sigma_sync_uncovered, theta_del_uncovered) on bags replayed without any 2D detec
 
     python tools/lidar_only_grid.py run --dataroot D0 --bags BAGS0 --out s0.json     # the search on one seed
     python tools/lidar_only_grid.py choose s0.json s1.json --dataroot D1 --bags BAGS1  # s0's best, checked on s1
+    python tools/lidar_only_grid.py joint s0.json s1.json                            # best sum over both seeds
 
 Without 2D no camera covers anything, so these three keys (and alpha = 1) are the whole lifecycle of every box.
 Classes do not interact in the tracker, so one replay scores a point per class, for every class at once: `run`
@@ -134,6 +135,19 @@ def choose(args: argparse.Namespace) -> None:
           f"{sum(held[c] for c in best_train) / n:.4f}, reference {sum(best_check[c][1] for c in best_train) / n:.4f}")
 
 
+def joint(args: argparse.Namespace) -> None:
+    """Per class: the point with the best AMOTA summed over the seeds, among the points tried on all of them."""
+    seeds = [json.loads(Path(p).read_text()) for p in args.runs]
+    print("| class | point (sf, sigma, theta) | " + " | ".join(f"AMOTA {Path(p).stem}" for p in args.runs) + " |")
+    print("|---|---|" + "---|" * len(seeds))
+    for cls in CLASSES:
+        tried = [{tuple(r["points"][cls]): r["amota"][cls] for r in rows} for rows in seeds]
+        common = [p for p in tried[0] if all(p in t and not math.isnan(t[p]) for t in tried)]
+        if common:
+            point = max(common, key=lambda p: (sum(t[p] for t in tried), p))
+            print(f"| {cls} | {point} | " + " | ".join(f"{t[point]:.3f}" for t in tried) + " |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -148,8 +162,10 @@ def main() -> None:
     c.add_argument("--dataroot", required=True, help="the other seed's data")
     c.add_argument("--bags", required=True, help="the other seed's bags")
     c.add_argument("--config", default=None)
+    j = sub.add_parser("joint", help="best point per class by the sum over several seeds' run JSONs")
+    j.add_argument("runs", nargs="+")
     args = ap.parse_args()
-    run(args) if args.cmd == "run" else choose(args)
+    {"run": run, "choose": choose, "joint": joint}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -2,10 +2,12 @@
 
 Inputs (sensor-data QoS unless noted): the 3D detection table, per camera its 2D detection table, CameraInfo
 (reliable, transient local by default) and extrinsics TransformStamped (reliable, transient local, or the
-`extrinsics.<camera>` parameter), and the ego Odometry. The callbacks decode each message and hand it to the
-Pipeline (fusion_poly_ros.pipeline, shared with bag replay) with the node clock as arrival time: timestamp
-buffer, pose wait, tick building and the tracker. Parameters: fusion_poly_ros.node_settings. Every tick
-publishes `~/tracks` (track table) and `~/markers` (MarkerArray; reliable QoS). /diagnostics at 1 Hz.
+`extrinsics.<camera>` parameter), and the ego Odometry. The callbacks decode each message and queue it
+(fusion_poly_ros.intake); once every subscription is drained, the queued messages go in arrival order to the
+Pipeline (fusion_poly_ros.pipeline, shared with bag replay) with the node clock at their DDS reception as
+arrival time: timestamp buffer, pose wait, tick building and the tracker. Parameters:
+fusion_poly_ros.node_settings. Every tick publishes `~/tracks` (track table) and `~/markers` (MarkerArray;
+reliable QoS). /diagnostics at 1 Hz.
 See docs/node.md.
 """
 from __future__ import annotations
@@ -14,6 +16,7 @@ from fusion_poly_ros.threads import single_thread_env
 
 single_thread_env()     # one BLAS thread (an explicit setting wins); must run before numpy loads
 
+import inspect  # noqa: E402
 import sys  # noqa: E402  (imports after the environment set-up above)
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -28,6 +31,7 @@ from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
+from rclpy.exceptions import InvalidHandle  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -48,6 +52,7 @@ from msg_adapters.vision import encode_tracks_detection3d_array, has_vision_msgs
 from fusion_poly_ros.bags.layout import GT_TOPIC, SAMPLE_TOKEN_TOPIC  # noqa: E402
 from fusion_poly_ros.core.config import ConfigError  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
+from fusion_poly_ros.intake import IntakeQueue, Queued  # noqa: E402
 from fusion_poly_ros.node_diagnostics import (ERROR, WARN, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
                                               StatusEntry, camera_statuses, drop_status, flatten_counts, fmt,
                                               input_status, tick_status)
@@ -57,6 +62,17 @@ from fusion_poly_ros.node_settings import PARAMETERS, NodeSettings, SettingsErro
 from fusion_poly_ros.pipeline import Pipeline, TrackedTick, decode_error_key, load_tracker_config  # noqa: E402
 
 NODE_NAME = "fusion_poly"
+CALIBRATION_DEPTH = 5           # history of the camera_info and extrinsics subscriptions
+DIAGNOSTICS_WAIT = 0.05         # s: /diagnostics waits this long for a gap between callbacks for fresh counters
+
+
+# what rclpy reads to decide that a subscription callback takes (message, message info)
+_WITH_INFO = inspect.Signature([inspect.Parameter(name, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+                                for name in ("msg", "info")])
+
+
+# a queued message's work: decode, then the pipeline, given the arrival as node clock and perf_counter
+Handler = Callable[[Any, float, float], list[TrackedTick]]
 
 
 class FusionPolyNode(Node):
@@ -80,6 +96,7 @@ class FusionPolyNode(Node):
         self._busy = threading.Lock()             # held by every input and timer callback, not by /diagnostics
         self._last_entries: list[StatusEntry] = []
         self._overruns_reported = 0
+        self.intake = IntakeQueue()
         self._create_io()
         self.get_logger().info(
             f"tracking {len(s.cameras)} cameras ({', '.join(s.cameras)}), config {self.pipeline.tracker.cfg.source}, "
@@ -105,20 +122,23 @@ class FusionPolyNode(Node):
     def _create_io(self) -> None:
         s = self.settings
         inputs = _qos(s.input_reliability, "volatile", s.input_depth)
-        latched = _qos("reliable", "transient_local", 5)
+        latched = _qos("reliable", "transient_local", CALIBRATION_DEPTH)
+        # _pump again after it stopped at its time budget with work left (or after an exception)
+        self._wake = self.create_guard_condition(self._guard("intake", self._pump))
+        self._takers: list[tuple[Any, Callable[..., None], int]] = []    # (subscription, intake, depth)
         det3d_type, det2d_type = self._detection_types()
-        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, self._on_lidar)
+        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, "lidar", self._on_lidar)
         self._subscribe(Odometry, s.topics["ego_pose"], _qos(s.input_reliability, "volatile", s.pose_depth),
-                        self._on_odometry)
+                        "odometry", self._on_odometry, depth=s.pose_depth)
         for cam in s.cameras:
-            self._subscribe(det2d_type, s.camera_topic("detections_2d", cam), inputs,
-                            lambda msg, cam=cam: self._on_camera(cam, msg))
+            self._subscribe(det2d_type, s.camera_topic("detections_2d", cam), inputs, f"camera.{cam}",
+                            lambda msg, now, wall, cam=cam: self._on_camera(cam, msg, now, wall))
             self._subscribe(CameraInfo, s.camera_topic("camera_info", cam),
-                            _qos("reliable", s.camera_info_durability, 5),
-                            lambda msg, cam=cam: self._on_camera_info(cam, msg))
+                            _qos("reliable", s.camera_info_durability, CALIBRATION_DEPTH), f"camera_info.{cam}",
+                            lambda msg, now, wall, cam=cam: self._on_camera_info(cam, msg), depth=CALIBRATION_DEPTH)
             if cam not in s.extrinsics:
-                self._subscribe(TransformStamped, s.camera_topic("extrinsics", cam), latched,
-                                lambda msg, cam=cam: self._on_extrinsics(cam, msg))
+                self._subscribe(TransformStamped, s.camera_topic("extrinsics", cam), latched, f"extrinsics.{cam}",
+                                lambda msg, now, wall, cam=cam: self._on_extrinsics(cam, msg), depth=CALIBRATION_DEPTH)
         outputs = _qos("reliable", "volatile", 10)
         self.tracks_pub = self.create_publisher(PointCloud2, default_topics.TRACKS, outputs)
         self.markers_pub = self.create_publisher(MarkerArray, default_topics.MARKERS, outputs)
@@ -129,9 +149,9 @@ class FusionPolyNode(Node):
                                                     default_topics.TRACKS_VISION, outputs)
         # bag-only topics, subscribed so that players waiting for subscribers (play --wait-for-subscribers) start
         for topic, msg_type in ((SAMPLE_TOKEN_TOPIC, String), (GT_TOPIC, PointCloud2)):
-            self._subscribe(msg_type, topic, inputs, lambda msg: None, raw=True)
+            self._subscribe(msg_type, topic, inputs, "", None, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
+        self.create_timer(s.poll_period, self._guard("timer", self._pump), clock=steady)
         # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
         self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics, busy=False),
                           clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
@@ -145,15 +165,38 @@ class FusionPolyNode(Node):
         return (self.types.get("vision_msgs/msg/Detection3DArray"),
                 self.types.get("vision_msgs/msg/Detection2DArray"))
 
-    def _subscribe(self, msg_type: type, topic: str, qos: Any, callback: Callable[[Any], None],
-                   raw: bool = False) -> None:
+    def _subscribe(self, msg_type: type, topic: str, qos: Any, source: str, handler: Handler | None,
+                   raw: bool = False, depth: int | None = None) -> None:
+        """Count each message, queue `handler(msg, now, wall)` (decode, then the pipeline) for the pump under
+        `source` (at most `depth` waiting, default qos.input_depth; no handler: count only). The subscription's
+        callback is `(msg, info=None)`: rclpy passes the message info (the DDS reception time) since its
+        signature says `info` is required; a direct call (tests) may leave it out, and the arrival is then now."""
         meter = self.meters.setdefault(self.resolve_topic_name(topic), RateMeter())
+        depth = self.settings.input_depth if depth is None else depth
 
-        def on_message(msg: Any) -> None:
+        def on_message(msg: Any, info: Any) -> None:
             meter.tick(time.monotonic())
-            callback(msg)
+            if handler is not None:
+                self._queue(source, depth, self._arrival(info), lambda now, wall: handler(msg, now, wall))
 
-        self.create_subscription(msg_type, topic, self._guard(topic, on_message), qos, raw=raw)
+        guarded = self._guard(topic, lambda msg, info: (on_message(msg, info), self._pump()))
+
+        def on_subscription(msg: Any, info: Any = None) -> None:
+            guarded(msg, info)
+
+        on_subscription.__signature__ = _WITH_INFO          # type: ignore[attr-defined]
+        sub = self.create_subscription(msg_type, topic, on_subscription, qos, raw=raw)
+        # the pump's way in: errors counted like the callback's, without the state lock (the pump holds it)
+        self._takers.append((sub, self._guard(topic, on_message, busy=False), depth))
+
+    def _arrival(self, info: Any) -> tuple[int, float, float]:
+        """Arrival key (DDS reception time, ns) and the node clock and perf_counter at that time."""
+        now_ns, wall, now = time.time_ns(), time.perf_counter(), self._now()
+        received = int(info.get("received_timestamp", 0) or 0) if isinstance(info, dict) else 0
+        if not 0 < received <= now_ns:          # not supported by the middleware, or a clock step
+            received = now_ns
+        age = (now_ns - received) * 1e-9
+        return received, now - age, wall - age
 
     def _guard(self, where: str, fn: Callable[..., None], busy: bool = True) -> Callable[..., None]:
         """Callbacks never raise: an unexpected exception is counted, logged (throttled) and swallowed; and
@@ -174,6 +217,8 @@ class FusionPolyNode(Node):
             try:
                 fn(*args)
             except Exception as exc:  # noqa: BLE001 - the node must survive any input
+                if isinstance(exc, InvalidHandle) and not self.context.ok():
+                    return                  # an entity destroyed under a running callback: shutting down
                 try:
                     self._bad(f"internal_error.{where}", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}",
                               error=True)
@@ -181,48 +226,102 @@ class FusionPolyNode(Node):
                     log_safely(None, LOG_ERROR, f"{where}: {exc!r}; counting it failed: {inner!r}")   # to stderr
         return guarded
 
-    # ------------------------------------------------------------------ input callbacks: decode, then the pipeline
-    def _on_lidar(self, msg: Any) -> None:
-        wall = time.perf_counter()
+    # ------------------------------------------------------------------ queued handlers: decode, then the pipeline
+    def _on_lidar(self, msg: Any, now: float, wall: float) -> list[TrackedTick]:
         try:
             decoded = decode_detections3d(msg, self.classes)
         except DecodeError as exc:
-            return self._bad(decode_error_key("lidar"), str(exc))
-        self._publish(self.pipeline.lidar(decoded, self._now(), wall))
+            self._bad(decode_error_key("lidar"), str(exc))
+            return []
+        return self.pipeline.lidar(decoded, now, wall)
 
-    def _on_camera(self, cam: str, msg: Any) -> None:
-        wall = time.perf_counter()
+    def _on_camera(self, cam: str, msg: Any, now: float, wall: float) -> list[TrackedTick]:
         try:
             decoded = decode_detections2d(msg, self.classes)
         except DecodeError as exc:
-            return self._bad(decode_error_key("detections_2d", cam), str(exc))
-        self._publish(self.pipeline.camera(cam, decoded, self._now(), wall))
+            self._bad(decode_error_key("detections_2d", cam), str(exc))
+            return []
+        return self.pipeline.camera(cam, decoded, now, wall)
 
-    def _on_camera_info(self, cam: str, msg: Any) -> None:
+    def _on_camera_info(self, cam: str, msg: Any) -> list[TrackedTick]:
         try:
             self.pipeline.camera_info(cam, decode_camera_info(msg))
         except DecodeError as exc:
             self._bad(decode_error_key("camera_info", cam), str(exc))
+        return []
 
-    def _on_extrinsics(self, cam: str, msg: Any) -> None:
+    def _on_extrinsics(self, cam: str, msg: Any) -> list[TrackedTick]:
         try:
             self.pipeline.extrinsics(cam, decode_extrinsics(msg))
         except DecodeError as exc:
             self._bad(decode_error_key("extrinsics", cam), str(exc))
+        return []
 
-    def _on_odometry(self, msg: Any) -> None:
-        wall = time.perf_counter()
+    def _on_odometry(self, msg: Any, now: float, wall: float) -> list[TrackedTick]:
         try:
             pose = decode_odometry(msg)
         except DecodeError as exc:
-            return self._bad(decode_error_key("odometry"), str(exc))
-        self._publish(self.pipeline.odometry(pose, self._now(), wall))
+            self._bad(decode_error_key("odometry"), str(exc))
+            return []
+        return self.pipeline.odometry(pose, now, wall)
 
-    def _on_timer(self) -> None:
-        self._publish(self.pipeline.poll(self._now()))
+    def _queue(self, source: str, depth: int, arrival: tuple[int, float, float],
+               work: Callable[[float, float], list[TrackedTick]]) -> None:
+        """Queue work for the pump; a source over `depth` loses its oldest (counted)."""
+        if self.intake.put(source, depth, Queued(*arrival, work)) is not None:
+            self._bad(f"{source}.queue_overflow", f"{source}: more than {depth} messages waiting for the node; "
+                      "the oldest dropped")
+
+    # ------------------------------------------------------------------ the pump: DDS queues -> intake -> pipeline
+    def _pump(self) -> None:
+        """Take every message waiting in DDS, then process the earliest-arrived queued one; again until the
+        intake is empty (then expire ticks by the node clock) or about `poll_period` has passed (the rest is
+        left to the guard condition). Every input callback, the poll timer and the guard condition run this."""
+        end = time.perf_counter() + self.settings.poll_period
+        try:
+            while True:
+                self._take_waiting()
+                item = self.intake.pop()
+                if item is None:
+                    return self._publish(self.pipeline.poll(self._now()))
+                self._process(item)
+                if time.perf_counter() >= end or not self.context.ok():
+                    return
+        finally:
+            if len(self.intake):
+                self._wake_up()
+
+    def _wake_up(self) -> None:
+        try:
+            self._wake.trigger()
+        except InvalidHandle:               # destroyed while shutting down
+            pass
+
+    def _take_waiting(self) -> None:
+        """Every message waiting in a subscription's DDS queue, decoded and queued (at most its depth per call)."""
+        for sub, intake, depth in self._takers:
+            try:
+                with sub.handle:
+                    for _ in range(max(1, depth)):
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is None:
+                            break
+                        intake(*taken)
+            except InvalidHandle:           # destroyed while shutting down
+                continue
+
+    def _process(self, item: Queued) -> None:
+        self._publish(item.work(item.now, item.wall))
+
+    def process_queued(self) -> None:
+        """Process every queued message now (for flush and tests)."""
+        while (item := self.intake.pop()) is not None:
+            self._process(item)
 
     def flush(self) -> None:
-        """Emit and process everything still buffered (end of input; used by tests and benchmarks)."""
+        """Process every queued message, then emit and process everything still buffered (end of input; used
+        by tests and benchmarks)."""
+        self.process_queued()
         self._publish(self.pipeline.flush())
 
     # ------------------------------------------------------------------ outputs
@@ -280,7 +379,8 @@ class FusionPolyNode(Node):
             input_status(f"{self.get_name()}: inputs", self.meters, time.monotonic(), stale_after=2.0),
             drop_status(f"{self.get_name()}: drops", drops, self._previous_drops),
             tick_status(f"{self.get_name()}: ticks", dict(p.events), self.latency, len(self.last_tracks),
-                        extra=[("live_tracks", len(p.tracker.tracks)), *sorted(
+                        extra=[("live_tracks", len(p.tracker.tracks)), ("buffer_accepted", p.buffer.stats["accepted"]),
+                               ("poses_added", p.poses.stats["added"]), ("queued", len(self.intake)), *sorted(
                             flatten_counts("tracker", p.tracker_stats()).items())]),
             *camera_statuses(self.get_name(), p.tracker.health.report()),
         ]
@@ -294,9 +394,9 @@ class FusionPolyNode(Node):
         return self.pipeline.drop_counts()
 
     def publish_diagnostics(self) -> None:
-        """Publish /diagnostics; while a callback holds the state (a long tick), the last statuses with the
-        running tick's time instead of waiting for it."""
-        if self._busy.acquire(blocking=False):
+        """Publish /diagnostics; while a callback holds the state for more than DIAGNOSTICS_WAIT (a long tick),
+        the last statuses with the running tick's time instead of waiting for it."""
+        if self._busy.acquire(timeout=DIAGNOSTICS_WAIT):
             try:
                 self._last_entries = self.diagnostics()
             finally:

@@ -11,9 +11,12 @@ for) is fed, in this order:
   player killed  `fusion-poly play` of the repository's sample bag, killed (SIGKILL) mid-bag, then played again
                  with --wait-for-subscribers (which returns at once when the node subscribes to every topic);
   SIGINT         while the node works on a 10 000-row table: it must exit, promptly and with status 0.
-Checked: the node never dies; every message sent arrived (the node's per-topic receive counters) and so went
-through its counted paths; /diagnostics keeps coming (the largest gap between their header stamps is reported,
-also around the oversized tables); resident memory from after the oversized tables to the end.
+Checked: the node never dies; every message sent arrived (the node's per-topic receive counters, read once the
+node is idle before the player phase, and for the bag played to the end the counters' growth against the bag's
+message counts) and each one ended up consumed or under a drop counter (detection messages: accepted by the
+timestamp buffer or dropped before it; odometry: added to the pose buffer or dropped); /diagnostics keeps coming
+(the largest gap between their header stamps is reported, also around the oversized tables); resident memory
+from after the oversized tables to the end.
 """
 from __future__ import annotations
 
@@ -51,6 +54,9 @@ class SuiteReport:
     cases: list[str] = field(default_factory=list)
     sent: dict[str, int] = field(default_factory=dict)          # topic -> messages sent
     received: dict[str, int] = field(default_factory=dict)      # topic -> messages the node counted in
+    bag_sent: dict[str, int] = field(default_factory=dict)      # topic -> messages of the bag played to the end
+    bag_received: dict[str, int] = field(default_factory=dict)  # topic -> the node's counters' growth meanwhile
+    unaccounted: dict[str, int] = field(default_factory=dict)   # received, but neither consumed nor a drop counter
     drops: dict[str, int] = field(default_factory=dict)         # the node's drop counters at the end
     ticks: dict[str, str] = field(default_factory=dict)         # the node's tick status at the end
     rss_mb: list[tuple[str, float]] = field(default_factory=list)
@@ -64,9 +70,19 @@ class SuiteReport:
     stderr_tail: str = ""
 
     @property
+    def missing(self) -> dict[str, int]:
+        """Per topic: messages sent (by the suite, or by the bag played to the end) that the node never counted
+        in."""
+        out: dict[str, int] = {}
+        for sent, received, prefix in ((self.sent, self.received, ""), (self.bag_sent, self.bag_received, "bag ")):
+            out.update({prefix + t: n - received.get(t, 0) for t, n in sorted(sent.items()) if n > received.get(t, 0)})
+        return out
+
+    @property
     def uncounted(self) -> int:
-        """Messages sent on detection/pose topics that the node never counted in."""
-        return sum(max(0, n - self.received.get(t, 0)) for t, n in self.sent.items())
+        """Messages sent that the node never counted in, plus received ones it neither consumed nor dropped
+        under a counter."""
+        return sum(self.missing.values()) + sum(abs(v) for v in self.unaccounted.values())
 
     @property
     def rss_growth_mb(self) -> float:
@@ -203,6 +219,32 @@ class Suite:
         self.report.p99_dense_ms = float(values.get(f"{NODE_NAME}: ticks", {}).get("latency_p99_ms", "nan"))
         self.rss("after 3x density")
 
+    def account(self) -> None:
+        """Once the node is idle: what it counted in of what this suite sent, and whether each received
+        message was consumed or dropped under a counter."""
+        self.report.received = {t: n for t, n in self.counted_in(self.report.sent).items() if t in self.report.sent}
+        for topic in self.report.sent:
+            self.report.received.setdefault(topic, 0)
+        self.report.unaccounted = _unaccounted(self.latest_diagnostics())
+
+    def counted_in(self, expect: dict[str, int], quiet: float = 10.0, timeout: float = 120.0) -> dict[str, int]:
+        """The node's per-topic receive counters once they reached `expect` (or stopped growing for `quiet` s,
+        longer than DDS takes to repair a lost sample, at the latest after `timeout` s) and the node is idle (no
+        callback running)."""
+        end, last, since = time.monotonic() + timeout, None, time.monotonic()
+        while time.monotonic() < end:
+            self.bench.spin_for(DIAG_PERIOD)
+            self.check_alive()
+            values = self.latest_diagnostics()
+            counts = _received(values)
+            idle = float(values.get(f"{NODE_NAME}: ticks", {}).get("tick_running_ms", "1")) == 0
+            if counts != last:
+                last, since = counts, time.monotonic()
+            elif idle and (all(counts.get(t, 0) >= n for t, n in expect.items())
+                           or time.monotonic() - since >= quiet):
+                break
+        return last or {}
+
     def player_killed(self) -> None:
         cmd = [sys.executable, "-m", "fusion_poly_ros.cli", "play", str(REPO_BAG), "--rate", "4"]
         player = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ)
@@ -211,6 +253,9 @@ class Suite:
         player.wait()
         self.case("player killed (SIGKILL) mid-bag")
         self.settle(1.0)
+        bag = _bag_counts(REPO_BAG)
+        before = self.counted_in({})
+        bag = {t: n for t, n in bag.items() if t in before}          # the topics the node subscribes to
         t0 = time.monotonic()
         player = subprocess.Popen(cmd + ["--wait-for-subscribers", "30"], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.PIPE, text=True, env=os.environ)
@@ -221,7 +266,10 @@ class Suite:
         self.report.play_wait_s = time.monotonic() - t0
         self.case("the bag played again to the end" + (" (waited for subscribers)" if "no subscriber" in wait_line
                                                         else ""))
-        self.settle(1.0)
+        after = {t: n for t, n in self.counted_in({t: before[t] + n for t, n in bag.items()}).items()}
+        self.report.bag_sent = bag
+        self.report.bag_received = {t: after.get(t, 0) - before.get(t, 0) for t in bag}
+        self.report.unaccounted = _unaccounted(self.latest_diagnostics())      # the counters are cumulative
         self.rss("after the bag")
 
     def latest_diagnostics(self) -> dict[str, dict[str, str]]:
@@ -232,14 +280,10 @@ class Suite:
         seen = len(self.bench.diagnostics)
         self.bench.wait_until(lambda: len(self.bench.diagnostics) > seen + 1, 10.0)
         values = self.latest_diagnostics()
-        inputs = values.get(f"{NODE_NAME}: inputs", {})
-        self.report.received = {k[:-len(" received")]: int(v) for k, v in inputs.items() if k.endswith(" received")}
         self.report.drops = {k: int(v) for k, v in values.get(f"{NODE_NAME}: drops", {}).items()
                              if v.isdigit() and int(v)}
         self.report.ticks = values.get(f"{NODE_NAME}: ticks", {})
         self.report.diag_gap_s = float(np.max(np.diff(self.diag_times))) if len(self.diag_times) > 1 else math.inf
-        for topic in [t for t in self.report.sent if t not in self.report.received]:
-            self.report.received[topic] = 0
 
     def interrupt_during_big_tick(self) -> None:
         stamp = self.next_stamp(0.5)
@@ -342,6 +386,39 @@ def _clutter_2d(rng: np.random.Generator, n: int) -> Detections2D:
     return Detections2D(boxes, rng.uniform(0.05, 1, n), rng.integers(0, 7, n))
 
 
+def _received(values: dict[str, dict[str, str]]) -> dict[str, int]:
+    inputs = values.get(f"{NODE_NAME}: inputs", {})
+    return {k[:-len(" received")]: int(v) for k, v in inputs.items() if k.endswith(" received")}
+
+
+def _unaccounted(values: dict[str, dict[str, str]]) -> dict[str, int]:
+    """Received messages that are neither consumed nor under a drop counter, from one /diagnostics: detection
+    messages (LiDAR and cameras) against the buffer's accepted ones and the drops before it, odometry against
+    the poses added and its drops."""
+    received, drops = _received(values), values.get(f"{NODE_NAME}: drops", {})
+    ticks = values.get(f"{NODE_NAME}: ticks", {})
+
+    def dropped(pattern: Callable[[str], bool]) -> int:
+        return sum(int(v) for k, v in drops.items() if v.isdigit() and pattern(k))
+
+    detections = sum(n for t, n in received.items() if t.endswith("/detections"))     # LiDAR and cameras
+    before_buffer = dropped(lambda k: k in ("lidar.decode_error", "lidar.queue_overflow") or (
+        k.startswith("camera.") and k.endswith((".decode_error", ".queue_overflow"))))
+    in_buffer = int(ticks.get("buffer_accepted", 0)) + sum(int(drops.get(f"buffer.{k}", 0)) for k in (
+        "late", "duplicate", "unknown_source", "bad_stamp", "implausible_stamp"))
+    odometry = received.get("/" + node_topics.EGO_POSE.lstrip("/"), 0)
+    odometry_out = int(ticks.get("poses_added", 0)) + dropped(
+        lambda k: k in ("odometry.invalid", "odometry.wrong_frame", "odometry.queue_overflow"))
+    return {"detections": detections - before_buffer - in_buffer, "odometry": odometry - odometry_out}
+
+
+def _bag_counts(path: Path) -> dict[str, int]:
+    """Messages per topic of a rosbag2 directory."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([path]) as reader:
+        return {c.topic: c.msgcount for c in reader.connections}
+
+
 def _diag_type() -> type:
     from diagnostic_msgs.msg import DiagnosticArray
     return DiagnosticArray
@@ -379,7 +456,8 @@ def run_suite(load_seconds: float = 60.0, progress: Callable[[str], None] = lamb
             for name, phase in (("warm-up, camera stop", suite.warm_up_and_camera_stop),
                                 ("oversized", suite.oversized), ("malformed", suite.malformed),
                                 ("stamp storm", suite.stamp_storm), ("3x density", lambda: suite.dense(load_seconds)),
-                                ("player killed", suite.player_killed), ("diagnostics", suite.collect),
+                                ("accounting", suite.account), ("player killed", suite.player_killed),
+                                ("diagnostics", suite.collect),
                                 ("SIGINT", suite.interrupt_during_big_tick)):
                 progress(name)
                 phase()
@@ -397,9 +475,11 @@ def format_report(r: SuiteReport) -> str:
     """Printable summary: cases, drops, accounting, memory, diagnostics, latency, shutdown."""
     sent = sum(r.sent.values())
     lines = [f"reliability: {len(r.cases)} cases tried:"] + [f"  - {c}" for c in r.cases]
-    lost = {t: n - r.received.get(t, 0) for t, n in sorted(r.sent.items()) if n > r.received.get(t, 0)}
-    lines.append(f"reliability: crashes {int(r.crashed)}; {sent} messages sent on input topics, "
-                 f"{r.uncounted} not counted in by the node" + (f" ({lost})" if lost else ""))
+    lost, bag = r.missing, sum(r.bag_sent.values())
+    lines.append(f"reliability: crashes {int(r.crashed)}; {sent} messages sent on input topics and {bag} by the "
+                 f"bag played to the end, {sum(lost.values())} not counted in by the node" +
+                 (f" ({lost})" if lost else "") + f"; {sum(r.unaccounted.values())} received but neither consumed "
+                 "nor counted as dropped" + (f" ({r.unaccounted})" if any(r.unaccounted.values()) else ""))
     lines.append("reliability: drops counted: " + (", ".join(f"{k}={v}" for k, v in sorted(r.drops.items()))
                                                    or "none"))
     lines.append(f"reliability: ticks: sync {r.ticks.get('sync_ticks', '?')}, async {r.ticks.get('async_ticks', '?')}, "

@@ -8,7 +8,7 @@ latency). For each rate factor f the stream is published (pre-serialised bytes) 
 
 Latency of a tick = arrival of its ~/tracks here - sending of the input that released it (the message that
 completed the tick in the timestamp buffer, or the odometry sample the tick waited for), both on this process's
-clock, so it includes DDS delivery both ways; the node's own figure (its input callback -> publication of
+clock, so it includes DDS delivery both ways; the node's own figure (DDS reception of its input -> publication of
 ~/tracks) comes from its /diagnostics. A rate is sustained when every expected tick arrives, the latency does
 not grow over the run (its least-squares slope against wall time stays below 0.05 s/s; a node short of a
 fraction x of the compute it needs grows it by x s/s until DDS history overflows and drops input) and no

@@ -230,14 +230,14 @@ class Suite:
     def counted_in(self, expect: dict[str, int], quiet: float = 10.0, timeout: float = 120.0) -> dict[str, int]:
         """The node's per-topic receive counters once they reached `expect` (or stopped growing for `quiet` s,
         longer than DDS takes to repair a lost sample, at the latest after `timeout` s) and the node is idle (no
-        callback running)."""
+        callback running, nothing in its intake queue: then its counters are current)."""
         end, last, since = time.monotonic() + timeout, None, time.monotonic()
         while time.monotonic() < end:
             self.bench.spin_for(DIAG_PERIOD)
             self.check_alive()
             values = self.latest_diagnostics()
-            counts = _received(values)
-            idle = float(values.get(f"{NODE_NAME}: ticks", {}).get("tick_running_ms", "1")) == 0
+            counts, ticks = _received(values), values.get(f"{NODE_NAME}: ticks", {})
+            idle = float(ticks.get("tick_running_ms", "1")) == 0 and ticks.get("queued") == "0"
             if counts != last:
                 last, since = counts, time.monotonic()
             elif idle and (all(counts.get(t, 0) >= n for t, n in expect.items())

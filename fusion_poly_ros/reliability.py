@@ -129,12 +129,12 @@ class Suite:
                 topic = "/" + m.topic.lstrip("/")
                 self.report.sent[topic] = self.report.sent.get(topic, 0) + 1
 
-    def send_now(self, topic: str, msg: Any) -> None:
-        self.send([Outgoing(0.0, topic, self.types.serialize(msg))])
+    def send_now(self, topic: str, msg: Any, count: bool = True) -> None:
+        self.send([Outgoing(0.0, topic, self.types.serialize(msg))], count=count)
 
-    def pose(self, stamp: float) -> None:
+    def pose(self, stamp: float, count: bool = True) -> None:
         self.send_now(node_topics.EGO_POSE, encode_odometry(stamp, self.scene.ego_to_world(stamp - T0), WORLD, EGO,
-                                                             self.types))
+                                                             self.types), count)
 
     def next_stamp(self, step: float = 0.05) -> float:
         self.stamp += step
@@ -186,6 +186,7 @@ class Suite:
                       encode_detections2d(_clutter_2d(rng, 10_000), stamp, self.cameras[0], self.types))
         self.case("camera table of 10000 rows")
         self.settle(2.0)
+        self.counted_in(self.report.sent)         # the node is done with them (it may lag on a busy machine)
         times = self.diag_times[max(0, start - 1):]
         self.report.diag_gap_oversized_s = float(np.max(np.diff(times))) if len(times) > 1 else math.inf
         self.rss("after oversized")
@@ -286,11 +287,12 @@ class Suite:
         self.report.diag_gap_s = float(np.max(np.diff(self.diag_times))) if len(self.diag_times) > 1 else math.inf
 
     def interrupt_during_big_tick(self) -> None:
+        """SIGINT while the node works on a 10 000-row table (sent after the accounting, not counted)."""
         stamp = self.next_stamp(0.5)
-        self.pose(stamp)
+        self.pose(stamp, count=False)
         rng = np.random.default_rng(5)
         self.send_now(node_topics.DETECTIONS_3D, encode_detections3d(_clutter_3d(rng, 10_000, self.scene, stamp),
-                                                                     stamp, WORLD, self.types))
+                                                                     stamp, WORLD, self.types), count=False)
         self.bench.spin_for(0.3)
         t0 = time.monotonic()
         self.proc.send_signal(signal.SIGINT)

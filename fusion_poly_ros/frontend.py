@@ -43,8 +43,7 @@ class PoseBuffer:
         self.max_extrapolation, self.max_age = float(max_extrapolation), float(max_age)
         self._stamps: list[float] = []
         self._trans: list[np.ndarray] = []
-        self._quat: list[np.ndarray] = []
-        self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._quat: list[np.ndarray | _Pending] = []       # quaternions, or rotations not converted yet
         self.stats = {"added": 0, "interpolated": 0, "extrapolated": 0, "no_pose": 0, "rejected": 0, "jumps": 0}
 
     def __len__(self) -> int:
@@ -52,7 +51,7 @@ class PoseBuffer:
 
     def clear(self) -> None:
         """Forget all poses (e.g. when the input loops)."""
-        self._stamps, self._trans, self._quat, self._arrays = [], [], [], None
+        self._stamps, self._trans, self._quat = [], [], []
 
     def add(self, stamp: float, world_from_ego: np.ndarray) -> bool:
         """Store a pose (a pose at an existing stamp replaces it); False (counted) if not finite."""
@@ -60,7 +59,7 @@ class PoseBuffer:
         if not (np.isfinite(m).all() and np.isfinite(stamp)):
             self.stats["rejected"] += 1
             return False
-        q = Rotation.from_matrix(m[:3, :3]).as_quat()
+        q = _Pending(m[:3, :3].copy())     # converted in one batch when poses are next queried
         if self._stamps and stamp < self._stamps[-1] - self.max_age:
             self.clear()
             self.stats["jumps"] += 1
@@ -72,7 +71,6 @@ class PoseBuffer:
             self._trans.insert(i, m[:3, 3].copy())
             self._quat.insert(i, q)
         self._prune()
-        self._arrays = None
         self.stats["added"] += 1
         return True
 
@@ -88,8 +86,8 @@ class PoseBuffer:
         if not len(self._stamps) or not len(s):
             self.stats["no_pose"] += len(s)
             return out, np.zeros(len(s), dtype=bool)
-        t, p, q = self._as_arrays()
-        outside = np.maximum(t[0] - s, s - t[-1])
+        t, p, q = self._window(s)
+        outside = np.maximum(self._stamps[0] - s, s - self._stamps[-1])
         ok = outside <= self.max_extrapolation
         self.stats["interpolated"] += int((outside <= 0).sum())
         self.stats["extrapolated"] += int(((outside > 0) & ok).sum())
@@ -108,15 +106,36 @@ class PoseBuffer:
         out[~ok] = np.nan
         return out, ok
 
-    def _as_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._arrays is None:
-            self._arrays = (np.array(self._stamps), np.array(self._trans), np.array(self._quat))
-        return self._arrays
+    def _window(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Stamps, translations and quaternions of the samples that bracket every query stamp `s` (at least
+        the two end samples' segment): the same segments as over all samples, without copying them all."""
+        self._convert_pending()
+        n = len(self._stamps)
+        lo, hi = 0, n - 1
+        if n > 2 and np.isfinite(s).all():
+            lo = min(max(bisect.bisect_right(self._stamps, float(s.min())) - 1, 0), n - 2)
+            hi = max(min(bisect.bisect_right(self._stamps, float(s.max())), n - 1), lo + 1)
+        return (np.array(self._stamps[lo:hi + 1]), np.array(self._trans[lo:hi + 1]),
+                np.array(self._quat[lo:hi + 1]))
+
+    def _convert_pending(self) -> None:
+        pending = [i for i, q in enumerate(self._quat) if isinstance(q, _Pending)]
+        if pending:
+            quats = Rotation.from_matrix(np.array([self._quat[i].matrix for i in pending])).as_quat()
+            for i, q in zip(pending, quats):
+                self._quat[i] = q
 
     def _prune(self) -> None:
         cut = bisect.bisect_left(self._stamps, self._stamps[-1] - self.max_age)
         if cut:
             del self._stamps[:cut], self._trans[:cut], self._quat[:cut]
+
+
+@dataclass(frozen=True)
+class _Pending:
+    """A pose's rotation matrix whose quaternion is not computed yet (scipy converts a batch as fast as one)."""
+
+    matrix: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -162,3 +162,16 @@ def test_existing_output_bag_is_an_error(tmp_path):
     convert(data.root, VERSION, "val", data.det3d, None, tmp_path, progress=False)
     with pytest.raises(UserError, match="exists already"):
         convert(data.root, VERSION, "val", data.det3d, None, tmp_path, progress=False)
+
+
+def test_direct_mcap_reader_gives_the_messages_rosbags_reads():
+    """read_messages reads uncompressed MCAP bags without rosbags' Reader: same topics, types, stamps, bytes."""
+    from fusion_poly_ros.bags.bagio import _mcap_files, _read_mcap, _read_rosbags
+    bag = bag_of(dataset().tables.scenes[0].name)
+    files = _mcap_files(bag)
+    assert files is not None and len(files) == 1
+    direct, reference = list(_read_mcap(files, None)), list(_read_rosbags(bag, None))
+    assert len(direct) == len(reference) > 100
+    assert [(t, ty, s, bytes(d)) for t, ty, s, d in direct] == [(t, ty, s, bytes(d)) for t, ty, s, d in reference]
+    lidar = {layout.LIDAR_TOPIC}
+    assert [m[2] for m in _read_mcap(files, lidar)] == [m[2] for m in reference if m[0] == layout.LIDAR_TOPIC]

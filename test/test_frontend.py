@@ -84,6 +84,24 @@ def test_single_pose_is_held_within_extrapolation_and_jump_back_clears():
     assert not buf.add(11.0, np.full((4, 4), np.nan)) and buf.stats["rejected"] == 1
 
 
+
+def test_queries_among_many_poses_use_the_bracketing_samples_hand_computed():
+    """Many samples (a yaw of 0.1 rad per second, x = t): each query, inside, at a sample, before the first
+    and after the last, interpolates or extrapolates on its own segment, whatever the other queries are."""
+    buf = PoseBuffer(max_extrapolation=0.1)
+    for t in [5.0, 0.0, 3.0, 1.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0]:          # inserted out of order
+        buf.add(t, pose(0.1 * t, (t, 0.0, 0.0)))
+    queries = [[2.5], [0.0], [9.0], [-0.05, 4.25], [9.05, 3.0], [6.5, 6.75, 7.0], [12.0, 4.5]]
+    for q in queries:
+        poses, ok = buf.at_many(q)
+        for stamp, m, good in zip(q, poses, ok):
+            assert good == (-0.1 <= stamp <= 9.1), stamp
+            if good:
+                np.testing.assert_allclose(m[:3, 3], [stamp, 0.0, 0.0], atol=1e-12)
+                np.testing.assert_allclose(m[:3, :3], rotz(0.1 * stamp), atol=1e-12)
+            else:
+                assert np.isnan(m).all()
+
 # ---------------------------------------------------------------------------------------- ego -> world
 def test_transform_detections_hand_computed():
     d = Detections3D([[1.0, 0.0, 0.5, 2.0, 4.0, 1.5, 0.2], [0.0, -2.0, 0.0, 1.0, 1.0, 1.0, 3.0]],

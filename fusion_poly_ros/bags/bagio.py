@@ -131,20 +131,59 @@ def find_bags(paths: Sequence[str | Path]) -> list[Path]:
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[ReadMessage]:
-    """Decoded messages of a bag in log-time order (ties: storage order); only `topics` if given."""
-    from rosbags.rosbag2 import Reader
+    """Decoded messages of a bag in log-time order (ties: storage order); only `topics` if given.
+
+    Uncompressed MCAP (a rosbag2 directory or a single file) is read with the mcap reader directly; other
+    bags (sqlite3, compressed) with rosbags, whose Reader parses every topic's QoS YAML when it opens a bag
+    (10 times slower on a converted nuScenes scene).
+    """
     types = rosbags_types()
     wanted = None if topics is None else set(topics)
     try:
-        with Reader(Path(path)) as reader:
-            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-            for conn, stamp, raw in reader.messages(connections=conns):
-                yield ReadMessage(conn.topic, conn.msgtype, stamp, types.deserialize(raw, conn.msgtype))
+        files = _mcap_files(Path(path))
+        raw = _read_mcap(files, wanted) if files is not None else _read_rosbags(Path(path), wanted)
+        for topic, msgtype, stamp, data in raw:
+            yield ReadMessage(topic, msgtype, stamp, types.deserialize(data, msgtype))
     except UserError:
         raise
     except Exception as exc:  # noqa: BLE001 - rosbags and mcap raise many unrelated types for broken files
         raise UserError(f"{path}: cannot read bag ({type(exc).__name__}: {exc}); truncated, or not a rosbag2/MCAP "
                         "bag?") from exc
+
+
+def _mcap_files(path: Path) -> list[Path] | None:
+    """The MCAP files of an uncompressed MCAP bag in storage order, or None for any other bag."""
+    if path.is_file():
+        return [path] if path.suffix == ".mcap" else None
+    import yaml
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    info = yaml.load((path / METADATA).read_text(encoding="utf-8"), Loader=loader)["rosbag2_bagfile_information"]
+    if info.get("storage_identifier") != "mcap" or info.get("compression_mode") or info.get("compression_format"):
+        return None
+    return [path / rel for rel in info["relative_file_paths"]]
+
+
+def _read_mcap(files: Sequence[Path], wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, type, log time, CDR bytes) of MCAP files, merged in log-time order (ties: file order)."""
+    import heapq
+    return heapq.merge(*(_read_mcap_file(f, wanted) for f in files), key=lambda m: m[2])
+
+
+def _read_mcap_file(file: Path, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
+    from mcap.reader import make_reader
+    with open(file, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=wanted, log_time_order=True):
+            if schema is None:
+                raise ValueError(f"channel {channel.topic} has no schema")
+            yield channel.topic, schema.name, message.log_time, message.data
+
+
+def _read_rosbags(path: Path, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
+    from rosbags.rosbag2 import Reader
+    with Reader(path) as reader:
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for conn, stamp, data in reader.messages(connections=conns):
+            yield conn.topic, conn.msgtype, stamp, data
 
 
 def check_output_path(path: str | Path, option: str) -> Path:

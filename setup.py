@@ -48,6 +48,8 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.8,<3.12",
         "threadpoolctl>=3.1",  # single-threaded BLAS: batched small matrices are ~100x slower with threads
+        # GAAM's and the projection's per-box kernels (core/kernels.py); 0.68 supports numpy 1.22-2.5
+        "numba==0.68.0",
     ],
     extras_require={
         "ros": ROS_REQUIRES,

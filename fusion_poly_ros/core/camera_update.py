@@ -75,9 +75,8 @@ def predicted_bounds(model: str, X: np.ndarray, cam: CameraView, dt: float) -> t
     local = corners(boxes) - boxes[:, None, :3]                                  # (n, 8, 3)
     pix = (KR[0] @ centre.T + (K @ T[:3, 3])[:, None]).T[:, :, None] + KR @ np.swapaxes(local, 1, 2)
     size = np.broadcast_to(np.array([cam.width, cam.height], dtype=np.float64), (n, 2))
-    rows = (KR[:, _COORD], KR[:, None, 2], np.arange(n)[:, None])
     with np.errstate(divide="ignore", invalid="ignore"):
-        box, valid, dcentre = clipped_bounds(pix, KR, rows, size, np.ones(n, dtype=bool))
+        box, valid, dcentre = clipped_bounds(pix, KR, size, np.ones(n, dtype=bool))
         uv = pix[:, :2] / pix[:, 2:3]
     at = np.concatenate([uv.argmin(axis=2), uv.argmax(axis=2)], axis=1)          # (n, 4) extreme corners
     corner_value = uv[np.arange(n)[:, None], _COORD, at]

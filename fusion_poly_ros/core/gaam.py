@@ -18,13 +18,11 @@ from scipy.optimize import least_squares
 
 from .config import GaamSettings
 from .geometry import corners, iou_2d_pairs
-from .projection import BOX_EDGES, clip_candidates, project_boxes_multi
+from .kernels import clipped_bounds_kernel, iou_gradient_kernel
+from .projection import BOX_EDGES, project_boxes_multi
 from .types import CameraView, Detections3D
 
 STATE_COLUMNS = {"xyz": np.array([0, 1, 2]), "full": np.array([0, 1, 2, 3, 4, 5, 6])}
-_COORD = np.array([0, 1, 0, 1])          # coordinate (u or v) of each image-box bound
-_OTHER = np.array([1, 0, 1, 0])          # the other coordinate
-_SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # lower bounds grow inwards, upper bounds outwards
 
 
 class _Problem:
@@ -47,7 +45,6 @@ class _Problem:
             local = corners(boxes0) - boxes0[:, None, :3]                              # (K, 8, 3)
             self.corner_pix = self.KR @ np.swapaxes(local, 1, 2)                       # (K, 3, 8)
             self.target_area = (targets[:, 2] - targets[:, 0]) * (targets[:, 3] - targets[:, 1])
-            self.bound_rows = (self.KR[:, _COORD], self.KR[:, None, 2], np.arange(len(boxes0))[:, None])
 
     def boxes(self, x: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
         b = (self.b0 if idx is None else self.b0[idx]).copy()
@@ -84,10 +81,9 @@ class _Problem:
         (all running rows and columns in one projection)."""
         if self.analytic:
             pix = (self.base + (self.KR @ x[..., None])[..., 0])[:, :, None] + self.corner_pix
-            box, valid, dbox = clipped_bounds(pix, self.KR, self.bound_rows, self.size, running)
-            iou, grad = _iou_and_gradient(box, self.targets, self.target_area)
-            grad = np.where(valid[:, None], grad, 0.0)[:, None]
-            return np.where(valid, 1.0 - iou, 2.0), -(grad @ dbox)[:, 0]
+            box, valid, dbox = clipped_bounds(pix, self.KR, self.size, running)
+            r, grad = iou_gradient_kernel(box, self.targets, self.target_area, valid)
+            return r, -(grad[:, None] @ dbox)[:, 0]
         r, J = np.zeros(len(x)), np.zeros(x.shape)
         idx = np.flatnonzero(running)
         m, d = len(idx), x.shape[1]
@@ -97,73 +93,18 @@ class _Problem:
         return r, J
 
 
-def clipped_bounds(pix: np.ndarray, KR: np.ndarray, bound_rows: tuple, size: np.ndarray, exact: np.ndarray):
+def clipped_bounds(pix: np.ndarray, KR: np.ndarray, size: np.ndarray, exact: np.ndarray):
     """Image boxes of hull(corners) ∩ image for homogeneous corner pixels pix (m, 3, 8), valid as in
     `project_boxes` (every corner at positive depth, the hull meeting the image; invalid rows hold garbage),
     and the bounds' derivatives w.r.t. the box centre (m, 4, 3): a corner's pixel moves by
-    (KR[row] - u KR[2]) / depth per metre.
-    bound_rows: KR[:, _COORD], KR[:, None, 2] and the row numbers (m, 1). Rows crossing the image border are
-    clipped by `_cut_bounds` only where `exact` (the others keep their corners' bounds). Call under
-    np.errstate(divide="ignore", invalid="ignore"): rows behind the camera give garbage, and are not valid.
+    (KR[row] - u KR[2]) / depth per metre; where the image border clips the box, a bound moves as the corner
+    it is, as the crossing of a box edge with an image edge (sliding along the box edge), or not (an image
+    edge), exactly as projection.clip_hull_bounds clips. Rows crossing the image border are clipped only where
+    `exact` (the others keep their corners' bounds). Compiled: `kernels.clipped_bounds_kernel`.
     """
-    KR_bound, KR_depth, rows = bound_rows
-    depth = pix[:, 2]                                                          # (m, 8): K[2] = [0, 0, 1]
-    front = (depth > 0).all(axis=1)
-    uv = pix[:, :2] / depth[:, None]                                           # (m, 2, 8)
-    at = np.concatenate([uv.argmin(axis=2), uv.argmax(axis=2)], axis=1)        # (m, 4) extreme corners
-    box = uv[rows, _COORD, at]
-    dbox = (KR_bound - box[..., None] * KR_depth) / depth[rows, at][..., None]
-    low, high = box[:, :2], box[:, 2:]
-    inside = front & ((low >= 0) & (high <= size)).all(axis=1)
-    cut = np.flatnonzero(front & ~inside & exact & ((low <= size) & (high >= 0)).all(axis=1))
-    valid = inside
-    if len(cut):
-        box[cut], valid[cut], dbox[cut] = _cut_bounds(uv[cut], depth[cut], KR[cut], size[cut])
-    return box, valid, dbox
-
-
-def _cut_bounds(uv: np.ndarray, depth: np.ndarray, KR: np.ndarray, size: np.ndarray):
-    """`clipped_bounds` for boxes crossing the image border, exactly as projection.clip_hull_bounds: each
-    bound is the extreme of the clip's candidate vertices (`clip_candidates`) and moves as the corner it is,
-    as the crossing of a box edge with an image edge (sliding along the box edge), or not (an image edge)."""
-    m, s = len(uv), len(BOX_EDGES)
-    values, keep, t, d = clip_candidates(uv, size, BOX_EDGES)
-    at = np.concatenate([np.where(keep, values, np.inf).argmin(axis=2),
-                         np.where(keep, values, -np.inf).argmax(axis=2)], axis=1)   # (m, 4)
-    rows = np.arange(m)[:, None]
-    duv = (KR[:, :2, None, :] - uv[..., None] * KR[:, None, None, 2]) / depth[:, None, :, None]   # (m, 2, 8, 3)
-    # candidate layout per coordinate c: 8 corners, 2 image edges, then crossings of the other axis' edges
-    crossing = np.maximum(at - 10, 0)
-    seg = crossing % s
-    i, j = BOX_EDGES[seg, 0], BOX_EDGES[seg, 1]                                 # (m, 4)
-    axis = 1 - _COORD                                                          # the crossed image edge's axis
-    t_at = t[rows, axis, crossing // s, seg][..., None]
-    d_c, d_a = d[rows, _COORD, seg][..., None], d[rows, axis, seg][..., None]
-    dp_c, dp_a = duv[rows, _COORD, i], duv[rows, axis, i]                      # (m, 4, 3)
-    dd_c, dd_a = duv[rows, _COORD, j] - dp_c, duv[rows, axis, j] - dp_a
-    slide = dp_c + t_at * dd_c - d_c * (dp_a + t_at * dd_a) / np.where(d_a != 0, d_a, 1.0)
-    corner = duv[rows, _COORD, np.minimum(at, 7)]
-    kind = (at < 8)[..., None], (at >= 10)[..., None]
-    dbox = np.where(kind[0], corner, np.where(kind[1], slide, 0.0))
-    return values[rows, _COORD, at], keep[:, 0].any(axis=1), dbox
-
-
-def _iou_and_gradient(a: np.ndarray, b: np.ndarray, area_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """IoU (m,) of image boxes a, b [x1, y1, x2, y2] (0 for empty unions, as geometry.iou_2d_pairs) and
-    d IoU / d a (m, 4) (one-sided where an edge ties); area_b: the areas of b."""
-    lo, hi = np.maximum(a[:, :2], b[:, :2]), np.minimum(a[:, 2:], b[:, 2:])
-    raw = hi - lo                                                              # (m, 2) overlap width, height
-    side = np.maximum(raw, 0.0)
-    inter = side[:, 0] * side[:, 1]
-    size_a = a[:, 2:] - a[:, :2]
-    union = size_a[:, 0] * size_a[:, 1] + area_b - inter
-    safe = np.where(union > 0, union, np.inf)                                  # empty union: IoU and gradient 0
-    # an edge of a moves the overlap if it bounds it: by the overlap's other side; the area by a's other side
-    bounds = (a * _SIGN < b * _SIGN) & (raw.min(axis=1) > 0)[:, None]
-    d_inter = _SIGN * np.where(bounds, side[:, _OTHER], 0.0)
-    d_area = _SIGN * size_a[:, _OTHER]
-    iou = inter / safe
-    return iou, (d_inter - iou[:, None] * (d_area - d_inter)) / safe[:, None]
+    return clipped_bounds_kernel(np.ascontiguousarray(pix, dtype=np.float64), np.ascontiguousarray(KR),
+                                 np.ascontiguousarray(size, dtype=np.float64), np.ascontiguousarray(exact),
+                                 BOX_EDGES)
 
 
 def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras: tuple[CameraView, ...],

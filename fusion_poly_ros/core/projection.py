@@ -6,6 +6,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .geometry import corners
+from .kernels import clip_bounds_kernel
 from .types import CameraView
 
 _PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])            # 28 segments
@@ -39,50 +40,11 @@ def clip_hull_bounds(uv: np.ndarray, width, height, segments: np.ndarray = _PAIR
 
 
 def _clip_bounds(pts: np.ndarray, size: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`clip_hull_bounds` for points given coordinates first, pts (N, 2, P), and size (N, 2) = (W, H)."""
-    low, high = pts.min(axis=2), pts.max(axis=2)                               # (N, 2)
-    valid = ~((low > size) | (high < 0)).any(axis=1)
-    boxes = np.concatenate([low, high], axis=1)
-    cut = np.flatnonzero(valid & ~((low >= 0) & (high <= size)).all(axis=1))
-    if len(cut):
-        values, keep, _, _ = clip_candidates(pts[cut], size[cut], segments)
-        low = np.where(keep, values, np.inf).min(axis=2)
-        boxes[cut] = np.concatenate([low, np.where(keep, values, -np.inf).max(axis=2)], axis=1)
-        valid[cut] = np.isfinite(low[:, 0])
-    boxes[~valid] = -1.0
-    return boxes, valid
-
-
-def clip_candidates(pts: np.ndarray, size: np.ndarray, segments: np.ndarray):
-    """Candidate vertices of hull(points) ∩ [0, W] x [0, H], per coordinate (x, y), for points pts
-    (N, 2, P) given coordinates first and size (N, 2) = (W, H).
-
-    Candidates: the points inside the image; the image edges themselves (x = 0, x = W; y = 0, y = H) where
-    the hull reaches them inside the image; the segments' crossings of the other axis' image edges. The
-    clip's bounds are the extremes of the kept candidates. Returns values and keep (N, 2, P + 2 + 2S), and
-    per segment its crossing parameter t of each image edge (N, axis, edge, S; -1 if parallel) and its
-    direction d (N, 2, S).
-    """
-    n, s = len(pts), len(segments)
-    inside = ((pts >= 0) & (pts <= size[:, :, None])).all(axis=1)              # (N, P)
-    p = pts[:, :, segments[:, 0]]                                              # (N, 2, S)
-    d = pts[:, :, segments[:, 1]] - p
-    edge = np.concatenate([np.zeros((n, 2, 1)), size[:, :, None]], axis=2)     # (N, axis, low/high edge)
-    t = np.divide(edge[..., None] - p[:, :, None], d[:, :, None], out=np.full((n, 2, 2, s), -1.0),
-                  where=(d != 0)[:, :, None])
-    other = p[:, ::-1, None] + t * d[:, ::-1, None]                            # the other coordinate there
-    on_segment = (t >= 0) & (t <= 1)
-    limit = size[:, ::-1, None]                                                # (N, axis, 1): the other extent
-    ok = on_segment & (other >= 0) & (other <= limit[..., None])
-    # the hull meets each image-edge line in the span between its extreme crossings: the edge is a bound
-    # candidate when that span reaches into the image (which covers image corners inside the hull)
-    low = np.where(on_segment, other, np.inf).min(axis=3)                      # (N, axis, edge)
-    high = np.where(on_segment, other, -np.inf).max(axis=3)
-    met = (low <= limit) & (high >= 0)
-    values = np.concatenate([pts, edge, other[:, ::-1].reshape(n, 2, 2 * s)], axis=2)
-    keep = np.concatenate([np.broadcast_to(inside[:, None], pts.shape), met, ok[:, ::-1].reshape(n, 2, 2 * s)],
-                          axis=2)
-    return values, keep, t, d
+    """`clip_hull_bounds` for points given coordinates first, pts (N, 2, P), and size (N, 2) = (W, H): the
+    bounds of the points inside the image, the image edges where the hull's span on an edge line reaches into
+    the image, and the segments' crossings of the image edges (compiled: `kernels.clip_bounds_kernel`)."""
+    return clip_bounds_kernel(np.ascontiguousarray(pts, dtype=np.float64),
+                              np.ascontiguousarray(size, dtype=np.float64), np.ascontiguousarray(segments))
 
 
 def _may_meet_image(b: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, width: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import motion
+from . import kernels, motion
 from .config import TrackerConfig
 from .facm import CameraMatches, match_2d, match_3d
 from .camera_update import CameraUpdateSettings, image_update
@@ -63,6 +63,7 @@ class FusionPolyTracker:
     """
 
     def __init__(self, config: TrackerConfig):
+        kernels.warm_up()                     # once per process: the first tick must not load compiled code
         self.cfg = config
         self.params = config.classes
         self.life = Lifecycle(config)

@@ -1,0 +1,256 @@
+"""Compiled per-box kernels (numba, compiled once and cached on disk) for GAAM's inner loop.
+
+GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
+that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead. These kernels loop over
+the boxes instead and do the same IEEE operations in the same order as the numpy expressions they replaced
+(no fast-math, so no fused multiply-adds): the results are bit-identical. Matrix products stay in numpy (BLAS
+sums in its own order). numba caches the machine code in `__pycache__` beside this file (or, if that is not
+writable, in its user-wide cache directory), so only the first run on a machine compiles (a few seconds).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# bound b of an image box [x1, y1, x2, y2]: its coordinate (u or v), the other one, and its sign
+_COORD = (0, 1, 0, 1)
+_SIGN = (-1.0, -1.0, 1.0, 1.0)
+
+
+@njit(cache=True)
+def _arg_extreme(values, keep, upper: bool) -> int:
+    """numpy's argmin (upper False) or argmax of `values` where `keep`, inf / -inf elsewhere: the first extreme,
+    the first NaN if there is one."""
+    fill = -np.inf if upper else np.inf
+    best, at = fill, 0
+    for i in range(len(values)):
+        v = values[i] if keep[i] else fill
+        if v != v:
+            return i
+        if (v > best) if upper else (v < best):
+            best, at = v, i
+    return at
+
+
+@njit(cache=True)
+def clipped_bounds_kernel(pix, KR, size, exact, edges):
+    """`gaam.clipped_bounds` (see there) for homogeneous corner pixels pix (m, 3, 8), KR (m, 3, 3), image sizes
+    (m, 2), the rows to clip exactly (m,) and the box edges (S, 2): boxes (m, 4), valid (m,), dbox (m, 4, 3)."""
+    m = pix.shape[0]
+    box = np.empty((m, 4))
+    valid = np.zeros(m, dtype=np.bool_)
+    dbox = np.empty((m, 4, 3))
+    uv = np.empty((2, 8))
+    depth = np.empty(8)
+    for n in range(m):
+        front = True
+        for p in range(8):
+            depth[p] = pix[n, 2, p]
+            front &= depth[p] > 0
+        for c in range(2):
+            for p in range(8):
+                uv[c, p] = pix[n, c, p] / depth[p]
+        for b in range(4):
+            c = _COORD[b]
+            at = _arg_extreme(uv[c], np.ones(8, dtype=np.bool_), b >= 2)
+            box[n, b] = uv[c, at]
+            for k in range(3):
+                dbox[n, b, k] = (KR[n, c, k] - box[n, b] * KR[n, 2, k]) / depth[at]
+        inside, overlaps = front, True
+        for c in range(2):
+            inside &= (box[n, c] >= 0) & (box[n, 2 + c] <= size[n, c])
+            overlaps &= (box[n, c] <= size[n, c]) & (box[n, 2 + c] >= 0)
+        valid[n] = inside
+        if front and not inside and exact[n] and overlaps:
+            valid[n] = _cut_bounds(uv, depth, KR[n], size[n], edges, box[n], dbox[n])
+    return box, valid, dbox
+
+
+@njit(cache=True)
+def _candidates(uv, size, edges, values, keep, t, d) -> None:
+    """Candidate vertices of hull(points uv (2, P)) ∩ [0, W] x [0, H] per coordinate, as the former numpy
+    projection.clip_candidates: the points inside the image; the image edges (x = 0, x = W; y = 0, y = H) where
+    the hull's span on that edge line reaches into the image; the crossings of the segments `edges` (S, 2)
+    with the other axis' image edges. Writes values and keep (2, P + 2 + 2S), the crossing parameters
+    t (axis, edge, S; -1 if parallel) and the segments' directions d (2, S)."""
+    npts, s = uv.shape[1], len(edges)
+    keep[:] = False
+    for p in range(npts):
+        inside = (uv[0, p] >= 0) & (uv[0, p] <= size[0]) & (uv[1, p] >= 0) & (uv[1, p] <= size[1])
+        for c in range(2):
+            values[c, p] = uv[c, p]
+            keep[c, p] = inside
+    for c in range(2):
+        for g in range(s):
+            d[c, g] = uv[c, edges[g, 1]] - uv[c, edges[g, 0]]
+    for axis in range(2):
+        o = 1 - axis                                    # the other coordinate
+        limit = size[o]
+        for e in range(2):
+            edge = 0.0 if e == 0 else size[axis]
+            values[axis, npts + e] = edge
+            low, high = np.inf, -np.inf
+            for g in range(s):
+                tt = (edge - uv[axis, edges[g, 0]]) / d[axis, g] if d[axis, g] != 0 else -1.0
+                t[axis, e, g] = tt
+                other = uv[o, edges[g, 0]] + tt * d[o, g]
+                on_segment = (tt >= 0) & (tt <= 1)
+                # a candidate of coordinate o: the crossing with this image edge of `axis`
+                values[o, npts + 2 + e * s + g] = other
+                keep[o, npts + 2 + e * s + g] = on_segment & (other >= 0) & (other <= limit)
+                if on_segment:
+                    low = _nan_min(low, other)
+                    high = _nan_max(high, other)
+            keep[axis, npts + e] = (low <= limit) & (high >= 0)
+
+
+@njit(cache=True)
+def clip_bounds_kernel(pts, size, edges):
+    """Bounds of hull(pts[n]) ∩ [0, W] x [0, H] for points pts (N, 2, P) given coordinates first, sizes (N, 2)
+    and segments `edges` (S, 2) that contain the hull's edges: boxes (N, 4) (-1 where invalid) and valid (N,)
+    (the hull meets the image), as projection.clip_hull_bounds."""
+    n_rows, npts, s = pts.shape[0], pts.shape[2], len(edges)
+    boxes = np.full((n_rows, 4), -1.0)
+    valid = np.zeros(n_rows, dtype=np.bool_)
+    values = np.empty((2, npts + 2 + 2 * s))
+    keep = np.empty((2, npts + 2 + 2 * s), dtype=np.bool_)
+    t = np.empty((2, 2, s))
+    d = np.empty((2, s))
+    everywhere = np.ones(npts, dtype=np.bool_)
+    for n in range(n_rows):
+        box = np.empty(4)
+        for c in range(2):
+            box[c] = _masked_extreme(pts[n, c], everywhere, False)
+            box[2 + c] = _masked_extreme(pts[n, c], everywhere, True)
+        ok, inside = True, True
+        for c in range(2):
+            ok &= not ((box[c] > size[n, c]) | (box[2 + c] < 0))
+            inside &= (box[c] >= 0) & (box[2 + c] <= size[n, c])
+        if ok and not inside:
+            _candidates(pts[n], size[n], edges, values, keep, t, d)
+            for c in range(2):
+                box[c] = _masked_extreme(values[c], keep[c], False)
+                box[2 + c] = _masked_extreme(values[c], keep[c], True)
+            ok = np.isfinite(box[0])
+        if ok:
+            valid[n] = True
+            boxes[n] = box
+    return boxes, valid
+
+
+@njit(cache=True)
+def _masked_extreme(values, keep, upper: bool) -> float:
+    """np.min (upper False) or np.max of `values` where `keep`, inf / -inf elsewhere (NaN if any kept is)."""
+    best = -np.inf if upper else np.inf
+    for i in range(len(values)):
+        if keep[i]:
+            best = _nan_max(best, values[i]) if upper else _nan_min(best, values[i])
+    return best
+
+
+@njit(cache=True)
+def _cut_bounds(uv, depth, KR, size, edges, box, dbox) -> bool:
+    """`clipped_bounds` of one box crossing the image border (uv (2, 8), depth (8,)): each bound is the extreme
+    of the clip's candidates and moves as the corner it is, as the crossing of a box edge with an image edge
+    (sliding along the box edge), or not (an image edge). Writes box (4,) and dbox (4, 3); returns whether the
+    hull meets the image."""
+    s = len(edges)
+    values = np.empty((2, 10 + 2 * s))
+    keep = np.empty((2, 10 + 2 * s), dtype=np.bool_)
+    t = np.empty((2, 2, s))
+    d = np.empty((2, s))
+    _candidates(uv, size, edges, values, keep, t, d)
+    met = False
+    for i in range(10 + 2 * s):
+        met |= keep[0, i]
+    for b in range(4):
+        c = _COORD[b]
+        at = _arg_extreme(values[c], keep[c], b >= 2)
+        box[b] = values[c, at]
+        if at < 8:
+            for k in range(3):
+                dbox[b, k] = (KR[c, k] - uv[c, at] * KR[2, k]) / depth[at]
+        elif at < 10:
+            for k in range(3):
+                dbox[b, k] = 0.0
+        else:
+            crossing = at - 10
+            g, e, axis = crossing % s, crossing // s, 1 - c
+            i, j = edges[g, 0], edges[g, 1]
+            t_at, d_c, d_a = t[axis, e, g], d[c, g], d[axis, g]
+            d_a = d_a if d_a != 0 else 1.0
+            for k in range(3):
+                dp_c = (KR[c, k] - uv[c, i] * KR[2, k]) / depth[i]
+                dp_a = (KR[axis, k] - uv[axis, i] * KR[2, k]) / depth[i]
+                dd_c = (KR[c, k] - uv[c, j] * KR[2, k]) / depth[j] - dp_c
+                dd_a = (KR[axis, k] - uv[axis, j] * KR[2, k]) / depth[j] - dp_a
+                dbox[b, k] = dp_c + t_at * dd_c - d_c * (dp_a + t_at * dd_a) / d_a
+    return met
+
+
+@njit(cache=True)
+def iou_gradient_kernel(a, b, area_b, valid):
+    """`gaam._iou_and_gradient` of boxes a, b (m, 4) with b's areas, and the image residuals: (1 - IoU where
+    valid, else 2) (m,) and d IoU / d a (m, 4), 0 where not valid."""
+    m = a.shape[0]
+    r = np.empty(m)
+    grad = np.zeros((m, 4))
+    side = np.empty(2)
+    raw = np.empty(2)
+    size_a = np.empty(2)
+    for n in range(m):
+        for c in range(2):
+            lo = _nan_max(a[n, c], b[n, c])
+            hi = _nan_min(a[n, 2 + c], b[n, 2 + c])
+            raw[c] = hi - lo
+            side[c] = _nan_max(raw[c], 0.0)
+            size_a[c] = a[n, 2 + c] - a[n, c]
+        inter = side[0] * side[1]
+        union = size_a[0] * size_a[1] + area_b[n] - inter
+        safe = union if union > 0 else np.inf
+        iou = inter / safe
+        overlap = _nan_min(raw[0], raw[1]) > 0
+        r[n] = 1.0 - iou if valid[n] else 2.0
+        if not valid[n]:
+            continue
+        for k in range(4):
+            sign, other = _SIGN[k], 1 - _COORD[k]
+            bounds = (a[n, k] * sign < b[n, k] * sign) & overlap
+            d_inter = sign * (side[other] if bounds else 0.0)
+            d_area = sign * size_a[other]
+            grad[n, k] = (d_inter - iou * (d_area - d_inter)) / safe
+    return r, grad
+
+
+@njit(cache=True)
+def _nan_max(x, y):
+    """np.maximum of two floats (NaN if either is)."""
+    if x != x or y != y:
+        return np.nan
+    return x if x >= y else y
+
+
+@njit(cache=True)
+def _nan_min(x, y):
+    """np.minimum of two floats (NaN if either is)."""
+    if x != x or y != y:
+        return np.nan
+    return x if x <= y else y
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Load (or, on a machine's first run, compile) every kernel now, on tiny inputs, so that no tick pays for
+    it: loading the cached machine code takes a few hundred ms once per process."""
+    global _warm
+    if _warm:
+        return
+    from .projection import BOX_EDGES
+    pix = np.ones((1, 3, 8))
+    size = np.ones((1, 2))
+    clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
+    iou_gradient_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1), np.ones(1, dtype=np.bool_))
+    clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
+    _warm = True

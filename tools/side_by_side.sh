@@ -9,7 +9,8 @@
 #   WORK_DIR         scratch folder (default /tmp/sidebyside_run); data, bags, results and timings go there
 #   CORE             CPU to pin both runs to (default 0)
 # Environment: SCENES (default 3), SEED (default 0), REPEAT (timed runs per side, default 3),
-#              OFFICIAL_CONFIG (default OFFICIAL_DIR/config/nusc_config_high.yaml),
+#              OFFICIAL_CONFIG (default OFFICIAL_DIR/config/nusc_config_high.yaml), NOFILES=0 (skip the
+#              official run without its per-frame time files),
 #              OURS=head (default: time a clean export of the committed HEAD) or OURS=worktree.
 set -euo pipefail
 
@@ -207,19 +208,22 @@ rm -rf "$WORK/bags"
 "$FP" convert --dataroot "$DATA" --version v1.0-trainval --split val --det3d "$DATA/detections_3d.json" \
     --det2d "$DATA/detections_2d.json" --out "$WORK/bags" 2>/dev/null | tail -1
 
+echo "== ours: warm-up replay (untimed: loads, or on the export's first run compiles, the numba kernels)"
+"${PIN[@]}" "$FP" replay "$WORK/bags" --out "$WORK/ours/warmup.json" --jobs 1 >/dev/null 2>&1
+
+# official and ours alternate, so that a change of machine load hits both sides alike
 for i in $(seq "$REPEAT"); do
     echo "== official, run $i (per-frame time files on, as shipped)"
     "${PIN[@]}" "$OFFPY" "$TOOLS/time_official.py" --official "$OFFICIAL" --data "$DATA" --config "$CONFIG" \
         --out "$WORK/official/run$i"
-done
-echo "== official, per-frame time files off"
-"${PIN[@]}" "$OFFPY" "$TOOLS/time_official.py" --official "$OFFICIAL" --data "$DATA" --config "$CONFIG" \
-    --out "$WORK/official/nofiles" --no-time-files
-
-for i in $(seq "$REPEAT"); do
     echo "== ours: replay --jobs 1, run $i"
     "${PIN[@]}" "$FP" replay "$WORK/bags" --out "$WORK/ours/results.json" --jobs 1 2>/dev/null
 done
+if [ "${NOFILES:-1}" = 1 ]; then
+    echo "== official, per-frame time files off"
+    "${PIN[@]}" "$OFFPY" "$TOOLS/time_official.py" --official "$OFFICIAL" --data "$DATA" --config "$CONFIG" \
+        --out "$WORK/official/nofiles" --no-time-files
+fi
 echo "== ours: core loop (FusionPolyTracker.step over the replayed ticks, best of $REPEAT)"
 "${PIN[@]}" "$OURPY" "$TOOLS/time_core.py" "$WORK/ours/core_timing.json" "$REPEAT" "$WORK"/bags/*
 

@@ -10,10 +10,12 @@
 #   CORE             CPU to pin both runs to (default 0)
 # Environment: SCENES (default 3), SEED (default 0), REPEAT (timed runs per side, default 3),
 #              OFFICIAL_CONFIG (default OFFICIAL_DIR/config/nusc_config_high.yaml),
-#              OURS=head (default: time a clean export of the committed HEAD) or OURS=worktree.
+#              OURS=head (default: time a clean export of the committed HEAD) or OURS=worktree,
+#              OURS_CONFIG (tracker YAML of our side, default config/nuscenes.yaml; official.yaml for the
+#              profile of the official code). The end compares the per-keyframe track counts of both sides.
 set -euo pipefail
 
-[ $# -ge 2 ] || { sed -n 5,13p "$0" >&2; exit 2; }
+[ $# -ge 2 ] || { sed -n 5,15p "$0" >&2; exit 2; }
 OFFICIAL=$(cd "$1" && pwd)
 OFFPY=$2
 WORK=${3:-/tmp/sidebyside_run}
@@ -22,6 +24,7 @@ SCENES=${SCENES:-3}
 SEED=${SEED:-0}
 REPEAT=${REPEAT:-3}
 CONFIG=${OFFICIAL_CONFIG:-$OFFICIAL/config/nusc_config_high.yaml}
+OURS_CONFIG=${OURS_CONFIG:-nuscenes.yaml}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 OURPY=$REPO/.venv/bin/python
 FP=$REPO/.venv/bin/fusion-poly
@@ -159,8 +162,8 @@ class Recorder(FusionPolyTracker):
         return super().step(tick)
 
 
-def main(bags: list, out: str, repeat: int) -> int:
-    config = pipeline.load_tracker_config(None)
+def main(bags: list, out: str, repeat: int, config_name: str) -> int:
+    config = pipeline.load_tracker_config(config_name)
     pipeline.FusionPolyTracker = Recorder
     per_bag = []
     for bag in bags:
@@ -194,7 +197,7 @@ def main(bags: list, out: str, repeat: int) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main(sys.argv[3:], sys.argv[1], int(sys.argv[2])))
+    sys.exit(main(sys.argv[4:], sys.argv[1], int(sys.argv[2]), sys.argv[3]))
 EOF
 
 echo "== versions"
@@ -218,11 +221,15 @@ echo "== official, per-frame time files off"
 
 for i in $(seq "$REPEAT"); do
     echo "== ours: replay --jobs 1, run $i"
-    "${PIN[@]}" "$FP" replay "$WORK/bags" --out "$WORK/ours/results.json" --jobs 1 2>/dev/null
+    "${PIN[@]}" "$FP" replay "$WORK/bags" --config "$OURS_CONFIG" --out "$WORK/ours/results.json" --jobs 1 2>/dev/null
 done
 echo "== ours: core loop (FusionPolyTracker.step over the replayed ticks, best of $REPEAT)"
-"${PIN[@]}" "$OURPY" "$TOOLS/time_core.py" "$WORK/ours/core_timing.json" "$REPEAT" "$WORK"/bags/*
+"${PIN[@]}" "$OURPY" "$TOOLS/time_core.py" "$WORK/ours/core_timing.json" "$REPEAT" "$OURS_CONFIG" "$WORK"/bags/*
 
-echo "== AMOTA on the same scenes (devkit via fusion-poly eval)"
+echo "== AMOTA on the same scenes (devkit via fusion-poly eval), ours with $OURS_CONFIG"
 "$FP" eval "$WORK/official/run1/results.json" --dataroot "$DATA" --out "$WORK/official/eval" 2>/dev/null | tail -3
 "$FP" eval "$WORK/ours/results.json" --dataroot "$DATA" --out "$WORK/ours/eval" 2>/dev/null | tail -3
+
+echo "== per-keyframe track counts, official vs ours ($OURS_CONFIG)"
+"$OURPY" "$REPO/tools/compare_counts.py" "$WORK/official/run1/results.json" "$WORK/ours/results.json" \
+    --json "$WORK/counts.json"

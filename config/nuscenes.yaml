@@ -2,7 +2,11 @@
 # The per-class numbers are those of the official high-frequency config (nusc_config_high.yaml) and the
 # official code's hard-coded constants; the paper's symbols are in the comments.
 
-official_compat: false     # true: fixed dt 0.25/0.5 s, covariance grows at sync ticks only, raw s3D at birth
+official:                  # behaviours of the official code (all on in config/official.yaml, docs/official_profile.md)
+  fixed_dt: false          # true: dt = timing.compat_dt_async (compat_dt_sync without async ticks), not the stamps
+  sync_covariance: false   # true: P grows only at sync ticks, by the unscaled Q (else every tick, Q scaled dt / 0.5 s)
+  tick_records: false      # true: an async tick counts as one mid frame, a sync tick as none (not rate invariant)
+  raw_birth_score: false   # true: a new track reports its raw 3D score (else the fused score, paper Eq. 4)
 
 switches:                  # the paper's ablation, Exp0..Exp7
   use_async: true          # track camera-only (async) ticks: the 4 Hz camera stream
@@ -33,7 +37,7 @@ gaam:
 association:
   center_gate: 3.0         # m, centre-distance (voxel) gate of stages 1 and 2
   nms_gate: 5.0            # m, centre-distance gate of the scale-NMS
-  camera_time_shift: true  # stage 3 / async: move predicted tracks to each camera's own stamp (off in compat)
+  camera_time_shift: true  # stage 3 / async: move predicted tracks to each camera's own stamp (official: off)
 
 fate:
   camera_motion_update: false  # async 2D matches update position and velocity in the image plane (official: off)

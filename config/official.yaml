@@ -2,8 +2,11 @@
 # Same per-class values as config/nuscenes.yaml; only the behaviour switches differ. Every difference from
 # nuscenes.yaml, its official counterpart and its measured effect: docs/official_profile.md.
 # Use: fusion-poly replay BAGS --config official.yaml --out results.json
-official_compat: true      # fixed dt 0.25 s per tick, covariance grows at sync ticks only, raw s3D at birth,
-                           # one record per tick in the online average, no camera time shift
+official:                  # behaviours of the official code
+  fixed_dt: true           # dt = timing.compat_dt_async = 0.25 s at every tick, whatever the stamps
+  sync_covariance: true    # P grows only at sync ticks, by the unscaled Q
+  tick_records: true       # an async tick counts as one mid frame, a sync tick as none (not rate invariant)
+  raw_birth_score: true    # a new track reports its raw 3D score
 
 switches:                  # the paper's ablation, Exp0..Exp7
   use_async: true          # track camera-only (async) ticks: the 4 Hz camera stream

@@ -12,6 +12,7 @@ from scene import async_tick, sync_tick
 
 CAR, PED, TRUCK = (CLASS_INDEX[c] for c in ("car", "pedestrian", "truck"))
 LABELS = np.array([CAR, PED, TRUCK])
+SIGMA_ASYNC_CAR = 0.8                                          # sigma_async of cars (config/nuscenes.yaml)
 START = np.array([[10.0, -3.0, 0.8, 1.95, 4.6, 1.7, 0.0],
                   [12.0, 2.0, 0.9, 0.7, 0.7, 1.75, np.pi / 2],
                   [-15.0, 1.0, 1.5, 2.5, 7.0, 3.0, np.pi]])
@@ -75,7 +76,7 @@ def test_scores_at_4_and_12_hz_are_nearly_the_same_with_the_motion_update_off():
 def test_without_rate_invariance_the_12_hz_stream_would_inflate_the_scores():
     """The same scene with the official per-tick rule (every tick counts 0.25 s) drifts far apart."""
     raw = copy.deepcopy(default_config().raw)
-    raw["official_compat"] = True                              # fixed dt: every tick is one 0.25 s step
+    raw["official"].update(fixed_dt=True, sync_covariance=True, tick_records=True)   # every tick is a 0.25 s step
     trk_slow, trk_fast = FusionPolyTracker(from_dict(raw)), FusionPolyTracker(from_dict(raw))
     slow = [trk_slow.step(t) for t in _ticks(4.0)]
     fast = [trk_fast.step(t) for t in _ticks(12.0)]
@@ -118,3 +119,21 @@ def test_the_image_plane_update_follows_a_stopping_pedestrian_through_a_lidar_dr
     assert off > 1.5                                          # pure prediction walks on
     assert on < 0.5 * off
     assert seen_on == 8 > seen_off                            # and the track stays matched and reported
+
+
+@pytest.mark.parametrize("official", [False, True])
+def test_official_tick_records(official):
+    """A 12 Hz camera-only tick stands for 1/5 of a mid frame (score decay sigma_async^0.2, record weight 0.2);
+    with official.tick_records it counts as a whole one, as every official mid frame does."""
+    raw = copy.deepcopy(default_config().raw)
+    raw["official"]["tick_records"] = official
+    trk = FusionPolyTracker(from_dict(raw))
+    car = np.array([[10.0, -3.0, 0.8, 1.95, 4.6, 1.7, 0.0]])
+    trk.step(sync_tick(0.0, car, np.array([CAR]), cams=False))
+    s0 = float(trk.tracks.score[0])
+    assert (trk.tracks.score_sum[0], trk.tracks.n_records[0]) == pytest.approx((s0, 1.0))
+    trk.step(Tick(1.0 / 12.0, False))                           # no camera delivered: pure prediction
+    e = 1.0 if official else (1.0 / 12.0) / (0.5 - 1.0 / 12.0)
+    s1 = s0 * SIGMA_ASYNC_CAR ** e
+    assert trk.tracks.score[0] == pytest.approx(s1)
+    assert (trk.tracks.score_sum[0], trk.tracks.n_records[0]) == pytest.approx((s0 + e * s1, 1.0 + e))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from fusion_poly_ros.core.config import (SECTIONS, ClassParams, ConfigError, Switches, default_config,
-                                         default_config_path, from_dict, load_config)
+from fusion_poly_ros.core.config import (SECTIONS, ClassParams, ConfigError, OfficialSettings, Switches,
+                                         default_config, default_config_path, from_dict, load_config)
 from fusion_poly_ros.core.types import CLASS_INDEX, CLASSES
 
 
@@ -47,7 +47,8 @@ def test_shipped_config_loads_with_reference_numbers():
     assert cfg.switches == Switches(use_async=True, facm=True, fate=True, gaam=True, coverage=False)
     assert (cfg.gaam.max_nfev, cfg.gaam.prior_sigma_position, cfg.gaam.prior_sigma_size) == (40, 2.0, 0.2)
     assert cfg.fate.camera_motion_update is False and cfg.timing.q_reference_dt == 0.5
-    assert cfg.official_compat is False
+    assert cfg.official == OfficialSettings(fixed_dt=False, sync_covariance=False, tick_records=False,
+                                            raw_birth_score=False)
     assert load_config(default_config_path()).classes.alpha.tolist() == p.alpha.tolist()
 
 
@@ -73,7 +74,7 @@ def test_wrong_types_are_errors_naming_the_key(raw):
     assert "baseline.max_age" in _bad(raw, lambda r: r["baseline"].update(max_age=6.5))
     assert "classes.bus.max_age" in _bad(raw, lambda r: r["classes"]["bus"].update(max_age=True))
     assert "classes.car.alpha" in _bad(raw, lambda r: r["classes"]["car"].update(alpha=float("nan")))
-    assert "official_compat" in _bad(raw, lambda r: r.update(official_compat=1))
+    assert "official_compat' (now the section 'official')" in _bad(raw, lambda r: r.update(official_compat=True))
     assert "classes.car" in _bad(raw, lambda r: r["classes"].update(car=[1, 2]))
     # integers are accepted where a number is expected
     r = copy.deepcopy(raw)
@@ -138,8 +139,8 @@ def test_config_is_frozen_and_raw_round_trips(raw):
 # ------------------------------------------------------------------ ranges
 
 def _keys():
-    """(path, spec) of every value of the file: section keys, official_compat and one class's keys."""
-    out = [(("official_compat",), None)]
+    """(path, spec) of every value of the file: section keys and one class's keys."""
+    out = []
     for name, section in SECTIONS.items():
         out += [((name, f.name), f.metadata["spec"]) for f in fields(section)]
     out += [(("classes", "bicycle", f.name), f.metadata["spec"]) for f in fields(ClassParams)]

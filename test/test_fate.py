@@ -157,13 +157,17 @@ def test_pure_3d_birth_and_compat_birth_score():
     aware = FusionPolyTracker(default_config().with_switches(coverage=True))
     s, _ = _only(aware.step(sync_tick(0.0, BOX, LABEL, scores=[0.8], cams=False)))
     assert s == pytest.approx(0.8)
-    compat = FusionPolyTracker(from_dict({**copy.deepcopy(default_config().raw), "official_compat": True}))
+    raw = copy.deepcopy(default_config().raw)
+    raw["official"]["raw_birth_score"] = True
+    compat = FusionPolyTracker(from_dict(raw))
     s, _ = _only(compat.step(sync_tick(0.0, BOX, LABEL, scores=[0.8])))
     assert s == pytest.approx(0.8)                               # official: the raw s3D at birth
     # the internal score is still the fused one: the next prediction decays alpha s3D + (1 - alpha) s2D
     blind = sync_tick(0.5, BOX, LABEL, visible=np.array([False])).cameras
     s, kind = _only(compat.step(Tick(0.5, True, cameras=blind)))
-    assert kind is UpdateKind.PREDICTED and s == pytest.approx(SIGMA_SYNC * (ALPHA * 0.8 + (1 - ALPHA) * S2D))
+    # (a sync tick after an interval without async ticks also stands for its mid frame: sigma_async once)
+    fused = ALPHA * 0.8 + (1 - ALPHA) * S2D
+    assert kind is UpdateKind.PREDICTED and s == pytest.approx(SIGMA_SYNC * SIGMA_ASYNC * fused)
 
 
 def test_async_ticks_do_not_count_as_misses():

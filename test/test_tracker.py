@@ -5,6 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from fusion_poly_ros.core import motion
 from fusion_poly_ros.core.config import default_config, from_dict
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D, Tick, UpdateKind
@@ -219,14 +220,35 @@ def _trailer_after(cfg, gap):
 
 
 @pytest.mark.parametrize("gap", [0.3, 1.0])
-def test_official_compat_uses_fixed_dt(gap):
+def test_official_fixed_dt(gap):
     raw = copy.deepcopy(default_config().raw)
-    raw["official_compat"] = True
+    raw["official"]["fixed_dt"] = True
     moved, _ = _trailer_after(from_dict(raw), gap)
     assert moved == pytest.approx(4.0 * 0.25)                  # high mode: 0.25 s per tick whatever the stamps
     raw["switches"]["use_async"] = False
     moved, _ = _trailer_after(from_dict(raw), gap)
     assert moved == pytest.approx(4.0 * 0.5)                   # low mode: 0.5 s
+
+
+@pytest.mark.parametrize("official", [False, True])
+def test_official_sync_covariance(official):
+    """Official: P = F P F' + Q (Q unscaled) at sync ticks only; default: at every tick, Q scaled by dt / 0.5 s."""
+    raw = copy.deepcopy(default_config().raw)
+    raw["official"]["sync_covariance"] = official
+    trk = FusionPolyTracker(from_dict(raw))
+    box = np.array([[20.0, 5.0, 1.5, 2.5, 10.0, 3.5, 0.0]])
+    trk.step(sync_tick(0.0, box, [TRAILER], velocity=[[4.0, 0.0]], cams=False))
+    d = motion.STATE_DIM["CV"]
+    x0, p0 = trk.tracks.X[0, :d].copy(), trk.tracks.P[0, :d, :d].copy()
+    q = np.diag(motion.noise("CV", "trailer")[0])
+    trk.step(Tick(0.25, False))                                 # a camera-only tick without cameras
+    _, f = motion.predict("CV", x0[None], 0.25)
+    p_async = trk.tracks.P[0, :d, :d].copy()
+    np.testing.assert_allclose(p_async, p0 if official else f[0] @ p0 @ f[0].T + 0.5 * q)
+    x1 = trk.tracks.X[0, :d].copy()
+    trk.step(Tick(0.5, True))
+    _, f = motion.predict("CV", x1[None], 0.25)
+    np.testing.assert_allclose(trk.tracks.P[0, :d, :d], f[0] @ p_async @ f[0].T + (1.0 if official else 0.5) * q)
 
 
 @pytest.mark.parametrize("gap", [0.3, 1.0])

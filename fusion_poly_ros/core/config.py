@@ -67,6 +67,18 @@ def _choice(*options: str) -> Any:
 
 
 @dataclass(frozen=True)
+class OfficialSettings:
+    """Behaviours of the official code that our default replaces (each off in nuscenes.yaml, on in official.yaml;
+    docs/official_profile.md has the measured effect of each)."""
+
+    fixed_dt: bool = _flag()           # dt = timing.compat_dt_async (compat_dt_sync at 2 Hz), not the stamps
+    sync_covariance: bool = _flag()    # P grows only at sync ticks, by the unscaled Q; else every tick, Q dt / 0.5 s
+    tick_records: bool = _flag()       # lifecycle: an async tick is one mid frame, a sync tick none (not rate
+                                       # invariant); else each tick weighs the time it stands for (fate.py)
+    raw_birth_score: bool = _flag()    # a new track reports its raw 3D score; else the fused score (paper Eq. 4)
+
+
+@dataclass(frozen=True)
 class Switches:
     """The paper's ablation switches (Exp0..Exp7)."""
 
@@ -173,17 +185,16 @@ class ClassParams:
     theta_del_uncovered: np.ndarray = _number(0, 1)
 
 
-SECTIONS: dict[str, type] = {"switches": Switches, "timing": Timing, "gaam": GaamSettings,
+SECTIONS: dict[str, type] = {"official": OfficialSettings, "switches": Switches, "timing": Timing, "gaam": GaamSettings,
                              "association": Association, "fate": Fate, "baseline": Baseline,
                              "camera_health": HealthSettings}
-COMPAT_SPEC = Spec(bool)
 
 
 @dataclass(frozen=True, eq=False)
 class TrackerConfig:
     """The whole tracker configuration; `source` names the file it came from (for messages)."""
 
-    official_compat: bool
+    official: OfficialSettings
     switches: Switches
     timing: Timing
     gaam: GaamSettings
@@ -197,8 +208,7 @@ class TrackerConfig:
     @property
     def raw(self) -> dict:
         """A new plain dict in the YAML layout (edit it and pass it to `from_dict` for a variant)."""
-        out: dict[str, Any] = {"official_compat": self.official_compat}
-        out.update({name: asdict(getattr(self, name)) for name in SECTIONS})
+        out: dict[str, Any] = {name: asdict(getattr(self, name)) for name in SECTIONS}
         p = self.classes
         out["classes"] = {cls: {f.name: _plain(getattr(p, f.name)[i]) for f in fields(ClassParams)}
                           for i, cls in enumerate(CLASSES)}
@@ -280,16 +290,13 @@ def from_dict(raw: dict, source: str = "<dict>") -> TrackerConfig:
     """Validate a parsed config; unknown keys, missing keys or classes and values out of range are errors."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{source}: the top level must be a mapping")
-    top = {"official_compat", "classes", *SECTIONS}
+    top = {"classes", *SECTIONS}
     unknown = sorted(set(raw) - top, key=str)
     if unknown:
-        raise ConfigError(f"{source}: unknown key '{unknown[0]}' (known: {', '.join(sorted(top))})")
-    if "official_compat" not in raw:
-        raise ConfigError(f"{source}: missing key 'official_compat'")
-    compat = COMPAT_SPEC.check(raw["official_compat"], f"{source}: official_compat")
+        hint = " (now the section 'official')" if unknown[0] == "official_compat" else ""
+        raise ConfigError(f"{source}: unknown key '{unknown[0]}'{hint} (known: {', '.join(sorted(top))})")
     sections = {name: _section(raw, name, source) for name in SECTIONS}
-    return TrackerConfig(official_compat=compat, classes=_classes(raw, source), source=source,
-                         **sections)
+    return TrackerConfig(classes=_classes(raw, source), source=source, **sections)
 
 
 def load_config(path: str | Path) -> TrackerConfig:

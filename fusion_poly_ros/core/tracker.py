@@ -129,7 +129,7 @@ class FusionPolyTracker:
         return tuple(out)
 
     def _dt(self, tick: Tick) -> float:
-        if self.cfg.official_compat:
+        if self.cfg.official.fixed_dt:
             t = self.cfg.timing
             return t.compat_dt_async if self.cfg.switches.use_async else t.compat_dt_sync
         dt = 0.0 if self.last_stamp is None else tick.stamp - self.last_stamp
@@ -141,10 +141,10 @@ class FusionPolyTracker:
     def _mid_frames(self, sync: bool, dt: float) -> float:
         """How many official mid frames this tick stands for (fate.py): an async image dt after the previous
         tick covers dt / (2 tau - dt) of a keyframe interval's camera-only time (1 at 4 Hz, 1/5 at 12 Hz; at most
-        1); a sync tick, the share of its interval that no async tick covered (0 without async ticks). In
-        official_compat every async tick is one mid frame and a sync tick none, as in the official code."""
+        1); a sync tick, the share of its interval that no async tick covered (0 without async ticks). With
+        official.tick_records every async tick is one mid frame and a sync tick none, as in the official code."""
         tau = self.cfg.timing.async_reference_dt
-        if self.cfg.official_compat:
+        if self.cfg.official.tick_records:
             return 0.0 if sync else 1.0
         if not sync:
             e = min(1.0, dt / max(2.0 * tau - dt, 1e-9))
@@ -161,8 +161,9 @@ class FusionPolyTracker:
         tr.out_velocity[:] = np.nan
         if not len(tr):
             return
-        grow_cov = tick.sync or not self.cfg.official_compat
-        q_scale = 1.0 if self.cfg.official_compat else dt / self.cfg.timing.q_reference_dt
+        official = self.cfg.official.sync_covariance
+        grow_cov = tick.sync or not official
+        q_scale = 1.0 if official else dt / self.cfg.timing.q_reference_dt
         for model, idx in self._model_groups():
             d = motion.STATE_DIM[model]
             X, F = motion.predict(model, tr.X[idx, :d], dt)
@@ -248,7 +249,7 @@ class FusionPolyTracker:
         if not len(idx):
             return
         boxes, vel = prior[0][idx], prior[1][idx]
-        shift = self.cfg.association.camera_time_shift and not self.cfg.official_compat
+        shift = self.cfg.association.camera_time_shift
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
                      self.gaam.integer_projection, self.stats)
         if not len(m.track):
@@ -285,7 +286,7 @@ class FusionPolyTracker:
         if not self.cfg.fate.camera_motion_update:
             self.stats["camera_motion_updates_skipped"] += len(rows)
             return
-        shift = self.cfg.association.camera_time_shift and not self.cfg.official_compat
+        shift = self.cfg.association.camera_time_shift
         tr = self.tracks
         for c in np.unique(m.camera):
             pick = np.flatnonzero(m.camera == c)
@@ -324,7 +325,7 @@ class FusionPolyTracker:
             new.X[sel, :d] = motion.init_state(model, dets.boxes[sel], dets.velocity[sel])
             p0 = self._noise[model][2][dets.label[sel]]
             new.P[sel[:, None], np.arange(d), np.arange(d)] = p0
-        raw = self.cfg.official_compat
+        raw = self.cfg.official.raw_birth_score
         new.out_score = dets.score.copy() if raw else new.score.copy()
         self.tracks.append(new)
 

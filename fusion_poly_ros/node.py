@@ -63,7 +63,6 @@ from fusion_poly_ros.pipeline import Pipeline, TrackedTick, decode_error_key, lo
 
 NODE_NAME = "fusion_poly"
 CALIBRATION_DEPTH = 5           # history of the camera_info and extrinsics subscriptions
-DIAGNOSTICS_WAIT = 0.05         # s: /diagnostics waits this long for a gap between callbacks for fresh counters
 
 
 # what rclpy reads to decide that a subscription callback takes (message, message info)
@@ -127,12 +126,12 @@ class FusionPolyNode(Node):
         self._wake = self.create_guard_condition(self._guard("intake", self._pump))
         self._takers: list[tuple[Any, Callable[..., None], int]] = []    # (subscription, intake, depth)
         det3d_type, det2d_type = self._detection_types()
-        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, "lidar", self._on_lidar)
+        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, "lidar", self._on_lidar, sweep=True)
         self._subscribe(Odometry, s.topics["ego_pose"], _qos(s.input_reliability, "volatile", s.pose_depth),
-                        "odometry", self._on_odometry, depth=s.pose_depth)
+                        "odometry", self._on_odometry, depth=s.pose_depth, sweep=True)
         for cam in s.cameras:
             self._subscribe(det2d_type, s.camera_topic("detections_2d", cam), inputs, f"camera.{cam}",
-                            lambda msg, now, wall, cam=cam: self._on_camera(cam, msg, now, wall))
+                            lambda msg, now, wall, cam=cam: self._on_camera(cam, msg, now, wall), sweep=True)
             self._subscribe(CameraInfo, s.camera_topic("camera_info", cam),
                             _qos("reliable", s.camera_info_durability, CALIBRATION_DEPTH), f"camera_info.{cam}",
                             lambda msg, now, wall, cam=cam: self._on_camera_info(cam, msg), depth=CALIBRATION_DEPTH)
@@ -151,7 +150,7 @@ class FusionPolyNode(Node):
         for topic, msg_type in ((SAMPLE_TOKEN_TOPIC, String), (GT_TOPIC, PointCloud2)):
             self._subscribe(msg_type, topic, inputs, "", None, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(s.poll_period, self._guard("timer", self._pump), clock=steady)
+        self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
         # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
         self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics, busy=False),
                           clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
@@ -166,9 +165,10 @@ class FusionPolyNode(Node):
                 self.types.get("vision_msgs/msg/Detection2DArray"))
 
     def _subscribe(self, msg_type: type, topic: str, qos: Any, source: str, handler: Handler | None,
-                   raw: bool = False, depth: int | None = None) -> None:
+                   raw: bool = False, depth: int | None = None, sweep: bool = False) -> None:
         """Count each message, queue `handler(msg, now, wall)` (decode, then the pipeline) for the pump under
-        `source` (at most `depth` waiting, default qos.input_depth; no handler: count only). The subscription's
+        `source` (at most `depth` waiting, default qos.input_depth; no handler: count only); `sweep`: the pump
+        takes this topic's waiting messages (the streams: detections and odometry). The subscription's
         callback is `(msg, info=None)`: rclpy passes the message info (the DDS reception time) since its
         signature says `info` is required; a direct call (tests) may leave it out, and the arrival is then now."""
         meter = self.meters.setdefault(self.resolve_topic_name(topic), RateMeter())
@@ -186,8 +186,8 @@ class FusionPolyNode(Node):
 
         on_subscription.__signature__ = _WITH_INFO          # type: ignore[attr-defined]
         sub = self.create_subscription(msg_type, topic, on_subscription, qos, raw=raw)
-        # the pump's way in: errors counted like the callback's, without the state lock (the pump holds it)
-        self._takers.append((sub, self._guard(topic, on_message, busy=False), depth))
+        if sweep:       # the pump's way in: errors counted like the callback's, without the lock (the pump holds it)
+            self._takers.append((sub, self._guard(topic, on_message, busy=False), depth))
 
     def _arrival(self, info: Any) -> tuple[int, float, float]:
         """Arrival key (DDS reception time, ns) and the node clock and perf_counter at that time."""
@@ -274,19 +274,18 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ the pump: DDS queues -> intake -> pipeline
     def _pump(self) -> None:
-        """Take every message waiting in DDS, then process the earliest-arrived queued one; again until the
-        intake is empty (then expire ticks by the node clock) or about `poll_period` has passed (the rest is
-        left to the guard condition). Every input callback, the poll timer and the guard condition run this."""
+        """Take every message waiting in the streams' DDS queues, then process the queued ones in arrival order
+        (whatever arrives meanwhile is later than all of them) until the intake is empty (then expire ticks by
+        the node clock) or about `poll_period` has passed; the executor then serves the subscriptions first and
+        the guard condition pumps again. Every input callback and the guard condition run this."""
         end = time.perf_counter() + self.settings.poll_period
         try:
-            while True:
-                self._take_waiting()
-                item = self.intake.pop()
-                if item is None:
-                    return self._publish(self.pipeline.poll(self._now()))
+            self._take_waiting()
+            while (item := self.intake.pop()) is not None:
                 self._process(item)
                 if time.perf_counter() >= end or not self.context.ok():
                     return
+            self._publish(self.pipeline.poll(self._now()))
         finally:
             if len(self.intake):
                 self._wake_up()
@@ -296,6 +295,11 @@ class FusionPolyNode(Node):
             self._wake.trigger()
         except InvalidHandle:               # destroyed while shutting down
             pass
+
+    def _on_timer(self) -> None:
+        if len(self.intake):
+            return self._pump()
+        self._publish(self.pipeline.poll(self._now()))
 
     def _take_waiting(self) -> None:
         """Every message waiting in a subscription's DDS queue, decoded and queued (at most its depth per call)."""
@@ -394,9 +398,9 @@ class FusionPolyNode(Node):
         return self.pipeline.drop_counts()
 
     def publish_diagnostics(self) -> None:
-        """Publish /diagnostics; while a callback holds the state for more than DIAGNOSTICS_WAIT (a long tick),
-        the last statuses with the running tick's time instead of waiting for it."""
-        if self._busy.acquire(timeout=DIAGNOSTICS_WAIT):
+        """Publish /diagnostics; while a callback holds the state (a long tick), the last statuses with the
+        running tick's time instead of waiting for it."""
+        if self._busy.acquire(blocking=False):
             try:
                 self._last_entries = self.diagnostics()
             finally:

@@ -95,20 +95,22 @@ def ray_temp():
     token = Path.home() / ".ray" / "auth_token"
     had_token = token.exists()
     temp = Path(tempfile.mkdtemp(prefix="fpray-test-"))
-    with ray_session(None, 2, temp) as ray:
-        assert ray.get([ray.remote(lambda: 1).remote() for _ in range(2)]) == [1, 1]
-        ray_pids = _ray_processes(os.getpid())
-        assert len(ray_pids) >= 4                           # gcs_server, raylet, 2 workers at least
-        addresses = _listening_addresses(ray_pids)
-        assert addresses and addresses <= _LOOPBACK         # every server of the local Ray on loopback only
-        yield temp
-        ray_pids |= _ray_processes(os.getpid())
-    deadline = time.monotonic() + 30
-    while _alive(ray_pids) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not _alive(ray_pids)                             # nothing left behind, orphans included
-    assert token.exists() == had_token
-    shutil.rmtree(temp, ignore_errors=True)
+    try:
+        with ray_session(None, 2, temp) as ray:
+            assert ray.get([ray.remote(lambda: 1).remote() for _ in range(2)]) == [1, 1]
+            ray_pids = _ray_processes(os.getpid())
+            assert len(ray_pids) >= 4                           # gcs_server, raylet, 2 workers at least
+            addresses = _listening_addresses(ray_pids)
+            assert addresses and addresses <= _LOOPBACK         # every server of the local Ray on loopback only
+            yield temp
+            ray_pids |= _ray_processes(os.getpid())
+        deadline = time.monotonic() + 30
+        while _alive(ray_pids) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _alive(ray_pids)                             # nothing left behind, orphans included
+        assert token.exists() == had_token
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)      # also after a failed check
 
 
 @pytest.fixture(scope="module")

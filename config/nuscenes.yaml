@@ -58,8 +58,13 @@ camera_health:             # online extrinsic correction and exclusion per camer
   match_iou: 0.3           # IoU of a pair at the coarse offset
   search_px: 450.0         # coarse offset search range per axis (0.1 rad is about 125 px)
   bin_px: 32.0             # coarse offset vote bin
-  fit_px: 10.0             # median residual (px) under which a fitted correction is applied
-  exclude_px: 20.0         # median residual (px) above which the camera is left out (its area uncovered)
+  min_tracks: 4            # distinct tracks among those pairs (pairs of one track share its error)
+  noise_px: 2.0            # expected pair noise (px): noise_px + noise_rel * box size (sqrt of w h); residuals
+  noise_rel: 0.1           # ... are divided by it (near, large boxes say little about a rotation)
+  fit_sigma: 2.0           # a fit is applied when its median normalised residual is at most this ...
+  fit_margin: 0.3          # ... and, fitted on half the tracks, beats the stated extrinsic on the others by it
+  exclude_sigma: 3.0       # median normalised residual (applied correction, 5 pairs of 2 tracks or more) above
+                           # which the camera is left out (its area uncovered)
   min_match_rate: 0.2      # ... or when it matches fewer than this share of the tracks it should see
   rate_ticks: 10           # sync ticks over which that share is taken (once it should have seen 6 tracks)
   min_correction_deg: 0.15 # smaller fitted corrections are not applied (state ok)

@@ -1,5 +1,6 @@
 """Camera health: recovering a known rotation error from a synthetic stream, coarse matching at large errors,
-exclusion of a camera that matches nothing and its return once its calibration is fixed."""
+no correction from the noise of a well-calibrated camera that sees few tracks, exclusion of a camera that
+matches nothing and its return once its calibration is fixed."""
 from dataclasses import replace
 
 import numpy as np
@@ -22,32 +23,44 @@ def _front():
     return cam, np.linalg.inv(cam["cam2ego"])          # ego at the world origin: world_to_cam = ego_to_cam
 
 
-def _stream(error_rotvec, ticks, seed=0, stated_fixed_after=None):
-    """Per tick: (stated camera view carrying detections from the true camera, track boxes, labels)."""
+def _stream(error_rotvec, ticks, seed=0, stated_fixed_after=None, n=15, near=10.0, far=50.0, rel_noise=0.0,
+            cars=None):
+    """Per tick: (stated camera view carrying detections from the true camera, track boxes, labels, track ids).
+    Box noise: 1.5 px plus `rel_noise` per px of box size (as a detector's); `cars`: that many cars kept for
+    the whole stream (the same track ids), else `n` new cars at every tick."""
     rng = np.random.default_rng(seed)
     cam, true_w2c = _front()
     E = np.eye(4)
     E[:3, :3] = Rotation.from_rotvec(error_rotvec).as_matrix()
+    kept = _cars(rng, cars, near, far, traffic=True) if cars else None
     for k in range(ticks):
-        n = 15
-        x, y = rng.uniform(10, 50, n), rng.uniform(-0.5, 0.5, n) * rng.uniform(10, 50, n)
-        boxes = np.column_stack([x, y, np.full(n, 0.8), np.full(n, 1.9), np.full(n, 4.5), np.full(n, 1.6),
-                                 rng.uniform(-np.pi, np.pi, n)])
+        boxes = kept if cars else _cars(rng, n, near, far)
+        ids = np.arange(len(boxes)) if cars else 1000 * k + np.arange(len(boxes))
         box2d, valid = project_boxes(boxes, cam["K"], true_w2c, cam["width"], cam["height"])
-        det = box2d[valid] + rng.normal(0, 1.5, (int(valid.sum()), 4))
+        size = np.abs(box2d[valid][:, 2:] - box2d[valid][:, :2])
+        sigma = np.tile(1.5 + rel_noise * size, 2)
+        det = box2d[valid] + rng.normal(0, 1, (int(valid.sum()), 4)) * sigma
         fp = rng.uniform(0, 1400, (3, 2))
         det = np.vstack([det, np.column_stack([fp, fp + rng.uniform(30, 150, (3, 2))])])   # false positives
         fixed = stated_fixed_after is not None and k >= stated_fixed_after
         stated = true_w2c if fixed else E.T @ true_w2c           # true = E stated
         dets = Detections2D(det, np.full(len(det), 0.9), np.full(len(det), CAR))
         view = CameraView("CAM_FRONT", 0.5 * k, cam["K"], stated, cam["width"], cam["height"], dets)
-        yield view, boxes, np.full(n, CAR)
+        yield view, boxes, np.full(len(boxes), CAR), ids
+
+
+def _cars(rng, n, near, far, traffic=False):
+    """n cars ahead at near..far m: anywhere in view, or with `traffic` in three lanes, heading along them."""
+    x = rng.uniform(near, far, n)
+    y = rng.choice([-3.5, 0.0, 3.5], n) + rng.normal(0, 0.3, n) if traffic else rng.uniform(-0.5, 0.5, n) * x
+    yaw = rng.normal(0, 0.1, n) if traffic else rng.uniform(-np.pi, np.pi, n)
+    return np.column_stack([x, y, np.full(n, 0.8), np.full(n, 1.9), np.full(n, 4.5), np.full(n, 1.6), yaw])
 
 
 def _run(health, stream):
     states = []
-    for view, boxes, labels in stream:
-        health.observe((view,), boxes, labels, np.zeros((len(boxes), 2)), view.stamp)
+    for view, boxes, labels, ids in stream:
+        health.observe((view,), boxes, labels, np.zeros((len(boxes), 2)), view.stamp, ids)
         states.append(health.cameras["CAM_FRONT"].state)
     return states
 
@@ -68,7 +81,7 @@ def test_fit_rotation_solves_the_wahba_problem_with_outliers():
     assert rotation_angle(fit_rotation(u, v, 1e-3, np.eye(3)).T @ R) < 1e-6
 
 
-def test_a_known_small_rotation_error_is_recovered_within_0_2_degrees():
+def test_a_known_1_5_degree_error_is_recovered_within_0_2_degrees():
     rotvec = np.radians([0.8, -1.2, 0.6])
     health = CameraHealth(SETTINGS)
     states = _run(health, _stream(rotvec, 12))
@@ -79,17 +92,25 @@ def test_a_known_small_rotation_error_is_recovered_within_0_2_degrees():
         np.degrees(np.linalg.norm(rotvec)), abs=0.2)
 
 
-def test_a_0_1_rad_error_is_excluded_first_then_corrected():
+def test_a_0_1_rad_error_is_corrected_from_the_first_tick():
     rotvec = np.array([0.03, 0.09, -0.03])                   # 0.1 rad: about 125 px at the image centre
     health = CameraHealth(SETTINGS)
     states = _run(health, _stream(rotvec, 12, seed=2))
-    assert states[0] == EXCLUDED and states[-1] == CORRECTING
+    assert states == [CORRECTING] * 12                       # 12 pairs of 12 cars at the first tick
     assert _error_deg(health, rotvec) < 0.2
     view = next(_stream(rotvec, 1, seed=3))[0]
     fixed = health.apply((view,))[0]
     np.testing.assert_allclose(fixed.world_to_cam, corrected_view(view, health.cameras["CAM_FRONT"].correction)
                                .world_to_cam)
-    assert list(health.changes) == [("CAM_FRONT", OK, EXCLUDED), ("CAM_FRONT", EXCLUDED, CORRECTING)]
+    assert list(health.changes) == [("CAM_FRONT", OK, CORRECTING)]
+
+
+def test_a_known_3_degree_error_is_recovered_within_0_2_degrees_from_noisy_near_and_far_cars():
+    rotvec = np.radians([1.5, -2.0, 1.5])                    # 2.9 degrees: about 65 px
+    health = CameraHealth(SETTINGS)
+    states = _run(health, _stream(rotvec, 20, seed=8, n=8, near=4.0, far=60.0, rel_noise=0.05))
+    assert states == [EXCLUDED] + [CORRECTING] * 19          # 7 pairs at the first tick: judged, not fitted
+    assert _error_deg(health, rotvec) < 0.2
 
 
 def test_a_camera_that_matches_nothing_is_excluded_and_comes_back_when_fixed():
@@ -110,3 +131,20 @@ def test_a_correct_camera_stays_ok_and_untouched():
     assert set(states) == {OK}
     view = next(_stream(np.zeros(3), 1))[0]
     assert health.apply((view,))[0] is view
+
+
+def test_a_correct_camera_that_sees_few_tracks_stays_ok_and_uncorrected():
+    """Five cars for 30 ticks, 8 to 25 m ahead, box noise growing with the box (a detector's): a rotation
+    fitted to their noise (half a degree here) barely beats the true extrinsic, so it is not applied."""
+    health = CameraHealth(SETTINGS)
+    states = _run(health, _stream(np.zeros(3), 30, seed=9, near=8.0, far=25.0, rel_noise=0.06, cars=5))
+    rep = health.report()["CAM_FRONT"]
+    assert rep["pairs"] >= 100 and rep["reprojection_px"] > 5.0
+    assert set(states) == {OK} and rep["correction_deg"] == 0.0
+
+
+def test_a_rotation_error_seen_by_few_tracks_is_not_fitted_but_excluded():
+    """Three cars for 20 ticks, 3 degrees off: too few tracks to trust a fit, enough to judge the extrinsic."""
+    health = CameraHealth(SETTINGS)
+    states = _run(health, _stream(np.radians([0.0, 3.0, 0.0]), 20, seed=10, near=20.0, far=40.0, cars=3))
+    assert states[-1] == EXCLUDED and health.cameras["CAM_FRONT"].correction_deg == 0.0

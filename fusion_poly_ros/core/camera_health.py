@@ -4,19 +4,24 @@ Per camera, pairs of (projection of a confident LiDAR-confirmed track, 2D detect
 ticks. Matching survives large calibration errors: a coarse search first finds the image offset that most
 same-class pairs agree on (a vote over their centre differences), then boxes are matched by IoU at that offset.
 Each pair is kept as two viewing rays in the camera frame: u, through the centre of the track's projection
-with the stated extrinsic, and v, through the centre of the detected box. A small rotation C of the camera
-frame (world_to_cam -> C world_to_cam) maps u onto v; it is fitted over the pairs of the last ticks by
-iteratively reweighted least squares (the weighted Wahba problem, solved in closed form by an SVD; Cauchy
-weights on the pixel residual).
+with the stated extrinsic, and v, through the centre of the detected box, with its expected noise: a pixel
+floor plus a share of the box size (2D box noise and the track's own 3D error both grow with the box's size in
+the image, while a rotation error moves every box by the same angle). A small rotation C of the camera frame
+(world_to_cam -> C world_to_cam) maps u onto v; it is fitted over the pairs of the last ticks by iteratively
+reweighted least squares (the weighted Wahba problem, solved in closed form by an SVD; Cauchy weights on the
+normalised residual |C u - v| / noise). Decisions use the median normalised residual of the kept pairs, and
+only once they come from `min_tracks` distinct tracks (pairs of one track over many ticks share its error).
 
-States: `ok` (the stated extrinsic fits), `correcting` (a fitted correction is applied), `excluded` (the
-reprojection error with the applied correction is too large to trust: the camera is left out of fusion,
-stage 3 and async ticks, so its area counts as uncovered). A camera starts `ok`.
+States: `ok` (the stated extrinsic fits), `correcting` (a fitted correction is applied: it explains the pairs
+and clearly beats the stated extrinsic), `excluded` (the reprojection error with the applied correction is too
+large to trust, or the camera matches too few of the tracks it should see: it is left out of fusion, stage 3
+and async ticks, so its area counts as uncovered). A camera starts `ok`.
 """
 from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,6 +32,7 @@ from .projection import camera_points, project_into
 from .types import CameraView
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
+EXCLUDE_PAIRS, EXCLUDE_TRACKS = 5, 2     # evidence enough to judge a given extrinsic (a fit needs min_pairs)
 
 
 @dataclass
@@ -35,6 +41,8 @@ class CameraHealthState:
 
     u: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # rays of the stated projection
     v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # rays of the detections
+    noise: np.ndarray = field(default_factory=lambda: np.zeros(0))      # expected |u - v| of a pair (rad)
+    track: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))   # track id of a pair
     focal: float = 1.0
     correction: np.ndarray = field(default_factory=lambda: np.eye(3))   # applied
     candidate: np.ndarray = field(default_factory=lambda: np.eye(3))    # latest fit, used for matching
@@ -75,18 +83,22 @@ class CameraHealth:
         return tuple(out)
 
     def observe(self, cameras: tuple[CameraView, ...], boxes: np.ndarray, labels: np.ndarray,
-                velocity: np.ndarray, stamp: float) -> None:
-        """Add this sync tick's pairs (raw camera views; confident LiDAR-confirmed track boxes) and refit."""
+                velocity: np.ndarray, stamp: float, ids: np.ndarray) -> None:
+        """Add this sync tick's pairs (raw camera views; confident LiDAR-confirmed track boxes, their ids) and
+        refit."""
         if not self.s.enabled:
             return
+        n = self.s.window
         for cam in cameras:
             st = self.cameras.setdefault(cam.name, CameraHealthState(focal=float(cam.K[0, 0])))
             shifted = boxes.copy()
             shifted[:, :2] += velocity * (cam.stamp - stamp)
-            u, v, expected = camera_pairs(cam, shifted, labels, st.candidate, self.s)
-            st.seen = (st.seen + [(expected, len(u))])[-self.s.rate_ticks:]
-            if len(u):
-                st.u, st.v = np.vstack([st.u, u])[-self.s.window:], np.vstack([st.v, v])[-self.s.window:]
+            p = camera_pairs(cam, shifted, labels, st.candidate, self.s)
+            st.seen = (st.seen + [(p.expected, len(p.u))])[-self.s.rate_ticks:]
+            if len(p.u):
+                st.u, st.v = np.vstack([st.u, p.u])[-n:], np.vstack([st.v, p.v])[-n:]
+                st.noise = np.concatenate([st.noise, p.noise])[-n:]
+                st.track = np.concatenate([st.track, np.asarray(ids)[p.rows]])[-n:]
             self._update(cam.name, st)
 
     def report(self) -> dict[str, dict[str, float | str]]:
@@ -97,29 +109,60 @@ class CameraHealth:
 
     def _update(self, name: str, st: CameraHealthState) -> None:
         s = self.s
-        if len(st.u) >= s.min_pairs:
-            fit = fit_rotation(st.u, st.v, s.fit_px / st.focal, st.candidate)
-            fit_px = _median_px(fit, st)
-            if np.degrees(rotation_angle(fit)) <= s.max_correction_deg:
+        tracks = len(np.unique(st.track))
+        enough = len(st.u) >= s.min_pairs and tracks >= s.min_tracks
+        if enough:
+            fit = fit_rotation(st.u, st.v, st.noise * s.fit_sigma, st.candidate)
+            angle = np.degrees(rotation_angle(fit))
+            if angle <= s.max_correction_deg:
                 st.candidate = fit
-            if fit_px <= s.fit_px and np.degrees(rotation_angle(fit)) <= s.max_correction_deg:
-                small = np.degrees(rotation_angle(fit)) < s.min_correction_deg
-                st.correction = np.eye(3) if small else fit
+                st.correction = fit if angle >= s.min_correction_deg and self._accept(fit, st) else np.eye(3)
         st.reprojection_px = _median_px(st.correction, st) if len(st.u) else float("nan")
         new = st.state
-        if (len(st.u) >= min(5, s.min_pairs) and st.reprojection_px > s.exclude_px) or \
-                st.match_rate < s.min_match_rate:
+        judged = len(st.u) >= EXCLUDE_PAIRS and tracks >= EXCLUDE_TRACKS   # no free parameter to fit the noise
+        if (judged and _median_sigma(st.correction, st) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
             new = EXCLUDED
-        elif len(st.u) >= s.min_pairs or st.state != EXCLUDED:
+        elif enough or st.state != EXCLUDED:
             new = OK if rotation_angle(st.correction) == 0.0 else CORRECTING
         if new != st.state:
             self.changes.append((name, st.state, new))
             self.transitions[(name, new)] += 1
             st.state = new
 
+    def _accept(self, fit: np.ndarray, st: CameraHealthState) -> bool:
+        """Whether to apply a fit. It must explain the pairs (median normalised residual <= fit_sigma). A first
+        correction must also clearly beat the stated extrinsic on tracks it was not fitted to: fitted on the
+        tracks of even id, it must improve the odd ones' median by `fit_margin`, and the other way round (a fit
+        to the noise of a few tracks does not carry over to others). An applied one is refined while it beats
+        the stated extrinsic at all."""
+        sigma = _median_sigma(fit, st)
+        if sigma > self.s.fit_sigma:
+            return False
+        if rotation_angle(st.correction) > 0.0:
+            return sigma < _median_sigma(np.eye(3), st)
+        even = st.track % 2 == 0
+        return _held_out_gain(st, even, fit, self.s) and _held_out_gain(st, ~even, fit, self.s)
+
+
+def _held_out_gain(st: CameraHealthState, train: np.ndarray, start: np.ndarray, s: HealthSettings) -> bool:
+    """Fitted on the `train` pairs, the rotation beats the stated extrinsic on the others by `fit_margin`."""
+    test = ~train
+    if len(np.unique(st.track[train])) < 2 or len(np.unique(st.track[test])) < 2:
+        return False
+    R = fit_rotation(st.u[train], st.v[train], st.noise[train] * s.fit_sigma, start)
+    u, v, noise = st.u[test], st.v[test], st.noise[test]
+    held = np.median(np.linalg.norm(u @ R.T - v, axis=1) / noise)
+    stated = np.median(np.linalg.norm(u - v, axis=1) / noise)
+    return bool(held <= (1.0 - s.fit_margin) * stated)
+
 
 def _median_px(R: np.ndarray, st: CameraHealthState) -> float:
     return float(np.median(np.linalg.norm(st.u @ R.T - st.v, axis=1)) * st.focal)
+
+
+def _median_sigma(R: np.ndarray, st: CameraHealthState) -> float:
+    """Median residual of the kept pairs in units of their expected noise."""
+    return float(np.median(np.linalg.norm(st.u @ R.T - st.v, axis=1) / st.noise))
 
 
 def rotation_angle(R: np.ndarray) -> float:
@@ -134,30 +177,42 @@ def corrected_view(cam: CameraView, R: np.ndarray) -> CameraView:
     return replace(cam, world_to_cam=C @ cam.world_to_cam)
 
 
-def fit_rotation(u: np.ndarray, v: np.ndarray, scale: float, start: np.ndarray, iterations: int = 6) -> np.ndarray:
-    """Rotation R minimising sum rho(|R u - v|) (Cauchy rho with `scale`, rays as unit vectors), by IRLS from
-    `start`; each step is the weighted Wahba problem, solved by an SVD."""
+def fit_rotation(u: np.ndarray, v: np.ndarray, scale: float | np.ndarray, start: np.ndarray,
+                 iterations: int = 6) -> np.ndarray:
+    """Rotation R minimising sum rho(|R u - v| / scale) (Cauchy rho; rays as unit vectors; `scale` per pair or
+    one for all), by IRLS from `start`; each step is the weighted Wahba problem, solved by an SVD."""
     R = start
     for _ in range(iterations):
-        r = np.linalg.norm(u @ R.T - v, axis=1)
-        w = 1.0 / (1.0 + (r / scale) ** 2)
+        r = np.linalg.norm(u @ R.T - v, axis=1) / scale
+        w = 1.0 / (scale ** 2 * (1.0 + r ** 2))
         U, _, Vt = np.linalg.svd((v * w[:, None]).T @ u)
         R = U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
     return R
 
 
+class Pairs(NamedTuple):
+    """One camera's matched (track, detection) pairs at one tick."""
+
+    u: np.ndarray          # (K, 3) rays through the stated projections' centres
+    v: np.ndarray          # (K, 3) rays through the detections' centres
+    noise: np.ndarray      # (K,) expected |u - v| (rad)
+    rows: np.ndarray       # (K,) rows of the track boxes
+    expected: int          # tracks projecting fully inside the image (with the correction)
+
+
 def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, correction: np.ndarray,
-                 s: HealthSettings) -> tuple[np.ndarray, np.ndarray, int]:
-    """Rays (u, v), (K, 3) each, of the matched (track, detection) pairs of one camera, and how many tracks
-    project fully inside its image (with the correction); boxes and detections cut by the image border are
-    left out (their centres are biased)."""
+                 s: HealthSettings) -> Pairs:
+    """The matched (track, detection) pairs of one camera, and how many tracks project fully inside its image
+    (with the correction); boxes and detections cut by the image border are left out (their centres are
+    biased)."""
     dets = cam.dets
+    none = np.zeros(0, np.int64)
     if not len(boxes):
-        return np.zeros((0, 3)), np.zeros((0, 3)), 0
+        return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, 0)
     size = np.array([cam.width, cam.height], dtype=np.float64)
     proj, valid = project_into(boxes, (corrected_view(cam, correction),))
     proj, valid = proj[0], valid[0] & ~_touches_border(proj[0], size)
-    empty = np.zeros((0, 3)), np.zeros((0, 3)), int(valid.sum())
+    empty = Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()))
     if not len(dets):
         return empty
     keep_det = ~_touches_border(dets.boxes, size)
@@ -169,10 +224,12 @@ def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, correct
     if not len(rows):
         return empty
     centre, ok = _stated_centres(cam, boxes[rows])
-    det_centre = np.stack([dets.boxes[cols, 0] + dets.boxes[cols, 2], dets.boxes[cols, 1] + dets.boxes[cols, 3]],
-                          axis=1) / 2
+    b = dets.boxes[cols]
+    det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2
+    extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
+    noise = (s.noise_px + s.noise_rel * extent) / float(cam.K[0, 0])
     Kinv = np.linalg.inv(cam.K)
-    return _rays(centre[ok], Kinv), _rays(det_centre[ok], Kinv), int(valid.sum())
+    return Pairs(_rays(centre[ok], Kinv), _rays(det_centre[ok], Kinv), noise[ok], rows[ok], int(valid.sum()))
 
 
 def coarse_offset(proj: np.ndarray, labels: np.ndarray, dets: np.ndarray, det_labels: np.ndarray,

@@ -148,8 +148,12 @@ class HealthSettings:
     match_iou: float = _number(0, 1, above=True)
     search_px: float = _number(0, 10000, above=True)      # coarse offset search range per axis
     bin_px: float = _number(0, 1000, above=True)          # coarse offset vote bin
-    fit_px: float = _number(0, 1000, above=True)          # median residual under which a fit is applied
-    exclude_px: float = _number(0, 10000, above=True)     # median residual above which the camera is excluded
+    min_tracks: int = _count(1, 100000)                   # distinct tracks among the pairs before fit or exclusion
+    noise_px: float = _number(0, 1000, above=True)        # pair noise model: noise_px + noise_rel * box size (px)
+    noise_rel: float = _number(0, 10)
+    fit_sigma: float = _number(0, 1000, above=True)       # median normalised residual under which a fit is applied
+    fit_margin: float = _number(0, 1)                     # ... if at most (1 - margin) times the stated extrinsic's
+    exclude_sigma: float = _number(0, 10000, above=True)  # median normalised residual above which it is excluded
     min_match_rate: float = _number(0, 1)
     rate_ticks: int = _count(1, 10000)
     min_correction_deg: float = _number(0, 90)

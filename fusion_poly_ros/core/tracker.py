@@ -189,14 +189,18 @@ class FusionPolyTracker:
             mix = self._timed("gaam", refine, mix, fused.mix_box2d, fused.mix_camera, cameras, self.gaam, self.stats)
         groups = [(mix, fused.mix_s2d, np.ones(len(mix), bool), p.theta_fm, UpdateKind.MIX),
                   (pure3d, np.zeros(len(pure3d)), pure3d_covered, p.theta_sm, UpdateKind.LIDAR)]
+        raw = [fused.mix.boxes, pure3d.boxes]                      # LiDAR's own boxes, before GAAM moved them
         if not sw.facm:
             groups = [(_concat(mix, pure3d), np.r_[fused.mix_s2d, np.zeros(len(pure3d))],
                        np.r_[np.ones(len(mix), bool), pure3d_covered], p.theta_fm, UpdateKind.LIDAR)]
+            raw = [np.concatenate(raw)]
         free = np.ones(len(self.tracks), dtype=bool)
         prior = self._track_output(np.arange(len(self.tracks)))   # unmatched tracks keep it through the stages
+        self._lidar_box = np.full((len(self.tracks), 7), np.nan)  # per track: the raw 3D box that updated it
         births = []
         for stage, (d, s2d, cov, limit, kind) in enumerate(groups, start=1):
             rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw.facm)
+            self._lidar_box[cols] = raw[stage - 1][rows]
             self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
             free[cols] = False
             unmatched = np.ones(len(d), dtype=bool)
@@ -208,12 +212,14 @@ class FusionPolyTracker:
             self._birth(d, s2d, cov, kind)
 
     def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
-        """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick."""
-        tr = self.tracks
-        lidar = (tr.kind == UpdateKind.MIX) | (tr.kind == UpdateKind.LIDAR)
-        rows = np.flatnonzero(lidar & (tr.score >= self._health_settings.min_score))
-        boxes, vel = self._track_output(rows)
-        self.health.observe(cameras, boxes, tr.label[rows], vel, tick.stamp)
+        """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick, at the
+        raw 3D box that updated them: GAAM and the track state were pulled by the cameras' own extrinsics, so
+        they would make a wrong extrinsic look right."""
+        tr, n = self.tracks, len(self._lidar_box)
+        lidar = (tr.kind[:n] == UpdateKind.MIX) | (tr.kind[:n] == UpdateKind.LIDAR)
+        rows = np.flatnonzero(lidar & (tr.score[:n] >= self._health_settings.min_score))
+        _, vel = self._track_output(rows)
+        self.health.observe(cameras, self._lidar_box[rows], tr.label[rows], vel, tick.stamp, tr.id[rows])
 
     def _filter_pure3d(self, fused) -> tuple[Detections3D, np.ndarray]:
         """Score filter (LiDAR-only thresholds for uncovered rows) and scale-NMS; rows and their coverage."""

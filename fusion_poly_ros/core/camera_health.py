@@ -49,6 +49,7 @@ class CameraHealthState:
     state: str = OK
     reprojection_px: float = float("nan")   # median residual of the kept pairs with the applied correction
     seen: list = field(default_factory=list)  # (expected, matched) tracks of the last sync ticks
+    votes: list = field(default_factory=list)  # coarse offset votes (K, 2) of the last sync ticks, same candidate
 
     @property
     def match_rate(self) -> float:
@@ -93,8 +94,10 @@ class CameraHealth:
             st = self.cameras.setdefault(cam.name, CameraHealthState(focal=float(cam.K[0, 0])))
             shifted = boxes.copy()
             shifted[:, :2] += velocity * (cam.stamp - stamp)
-            p = camera_pairs(cam, shifted, labels, st.candidate, self.s)
+            past = np.concatenate([np.zeros((0, 2))] + st.votes)
+            p = camera_pairs(cam, shifted, labels, st.candidate, self.s, past)
             st.seen = (st.seen + [(p.expected, len(p.u))])[-self.s.rate_ticks:]
+            st.votes = (st.votes + [p.votes])[-self.s.rate_ticks:]
             if len(p.u):
                 st.u, st.v = np.vstack([st.u, p.u])[-n:], np.vstack([st.v, p.v])[-n:]
                 st.noise = np.concatenate([st.noise, p.noise])[-n:]
@@ -115,6 +118,8 @@ class CameraHealth:
             fit = fit_rotation(st.u, st.v, st.noise * s.fit_sigma, st.candidate)
             angle = np.degrees(rotation_angle(fit))
             if angle <= s.max_correction_deg:
+                if rotation_angle(fit.T @ st.candidate) * st.focal > s.bin_px / 2:
+                    st.votes = []                                # taken at another candidate
                 st.candidate = fit
                 st.correction = fit if angle >= s.min_correction_deg and self._accept(fit, st) else np.eye(3)
         st.reprojection_px = _median_px(st.correction, st) if len(st.u) else float("nan")
@@ -198,25 +203,28 @@ class Pairs(NamedTuple):
     noise: np.ndarray      # (K,) expected |u - v| (rad)
     rows: np.ndarray       # (K,) rows of the track boxes
     expected: int          # tracks projecting fully inside the image (with the correction)
+    votes: np.ndarray      # (M, 2) this tick's coarse offset votes
 
 
 def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, correction: np.ndarray,
-                 s: HealthSettings) -> Pairs:
+                 s: HealthSettings, past_votes: np.ndarray) -> Pairs:
     """The matched (track, detection) pairs of one camera, and how many tracks project fully inside its image
     (with the correction); boxes and detections cut by the image border are left out (their centres are
-    biased)."""
+    biased). The coarse offset is voted by this tick's candidates and `past_votes` (a camera that sees one
+    object per tick still finds it)."""
     dets = cam.dets
-    none = np.zeros(0, np.int64)
+    none, no_votes = np.zeros(0, np.int64), np.zeros((0, 2))
     if not len(boxes):
-        return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, 0)
+        return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, 0, no_votes)
     size = np.array([cam.width, cam.height], dtype=np.float64)
     proj, valid = project_into(boxes, (corrected_view(cam, correction),))
     proj, valid = proj[0], valid[0] & ~_touches_border(proj[0], size)
-    empty = Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()))
     if not len(dets):
-        return empty
+        return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()), no_votes)
     keep_det = ~_touches_border(dets.boxes, size)
-    offset = coarse_offset(proj[valid], labels[valid], dets.boxes[keep_det], dets.label[keep_det], s)
+    votes = offset_votes(proj[valid], labels[valid], dets.boxes[keep_det], dets.label[keep_det], s)
+    empty = Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()), votes)
+    offset = coarse_offset(np.concatenate([past_votes, votes]), s)
     shifted = proj + np.r_[offset, offset]
     limit = 1.0 - s.match_iou
     rows, cols = match_image_boxes(shifted, valid, labels, np.full(len(boxes), limit), dets.boxes,
@@ -229,16 +237,16 @@ def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, correct
     extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
     noise = (s.noise_px + s.noise_rel * extent) / float(cam.K[0, 0])
     Kinv = np.linalg.inv(cam.K)
-    return Pairs(_rays(centre[ok], Kinv), _rays(det_centre[ok], Kinv), noise[ok], rows[ok], int(valid.sum()))
+    return Pairs(_rays(centre[ok], Kinv), _rays(det_centre[ok], Kinv), noise[ok], rows[ok], int(valid.sum()),
+                 votes)
 
 
-def coarse_offset(proj: np.ndarray, labels: np.ndarray, dets: np.ndarray, det_labels: np.ndarray,
-                  s: HealthSettings) -> np.ndarray:
-    """(2,) pixel offset (detections minus projections) most same-class pairs of similar height agree on:
-    votes of their centre differences in bins of `bin_px` within `search_px`, the best 3 x 3 block of bins,
-    refined to the mean difference inside it. Zero without at least 3 agreeing pairs."""
+def offset_votes(proj: np.ndarray, labels: np.ndarray, dets: np.ndarray, det_labels: np.ndarray,
+                 s: HealthSettings) -> np.ndarray:
+    """(K, 2) centre differences (detection minus projection) of the same-class pairs of similar height
+    within `search_px`."""
     if not len(proj) or not len(dets):
-        return np.zeros(2)
+        return np.zeros((0, 2))
     cp = np.stack([proj[:, 0] + proj[:, 2], proj[:, 1] + proj[:, 3]], axis=1) / 2
     cd = np.stack([dets[:, 0] + dets[:, 2], dets[:, 1] + dets[:, 3]], axis=1) / 2
     hp, hd = proj[:, 3] - proj[:, 1], dets[:, 3] - dets[:, 1]
@@ -246,7 +254,12 @@ def coarse_offset(proj: np.ndarray, labels: np.ndarray, dets: np.ndarray, det_la
     diff = cd[None, :, :] - cp[:, None, :]                                  # (P, D, 2)
     ok = (labels[:, None] == det_labels[None, :]) & (ratio > 0.6) & (ratio < 1.6) & \
          (np.abs(diff) < s.search_px).all(axis=2)
-    d = diff[ok]
+    return diff[ok]
+
+
+def coarse_offset(d: np.ndarray, s: HealthSettings) -> np.ndarray:
+    """(2,) pixel offset most votes `d` (K, 2) agree on: bins of `bin_px` within `search_px`, the best 3 x 3
+    block of bins, refined to the mean vote inside it. Zero without at least 3 agreeing votes."""
     if len(d) < 3:
         return np.zeros(2)
     n = int(np.ceil(s.search_px / s.bin_px))

@@ -7,6 +7,8 @@ official:                  # behaviours of the official code (all on in config/o
   sync_covariance: false   # true: P grows only at sync ticks, by the unscaled Q (else every tick, Q scaled dt / 0.5 s)
   tick_records: false      # true: an async tick counts as one mid frame, a sync tick as none (not rate invariant)
   raw_birth_score: false   # true: a new track reports its raw 3D score (else the fused score, paper Eq. 4)
+  integer_pixels: false    # true: every projected box (fusion, stage 3, async, coverage, GAAM) truncated to pixels,
+                           # which also leaves GAAM nearly inert
 
 switches:                  # the paper's ablation, Exp0..Exp7
   use_async: true          # track camera-only (async) ticks: the 4 Hz camera stream
@@ -25,7 +27,6 @@ timing:
 
 gaam:
   state: xyz               # xyz (official default) | full: x, y, z, w, l, h, yaw (the paper's claim)
-  integer_projection: false  # official: projected boxes truncated to pixels, which leaves GAAM nearly inert
   max_nfev: 40             # residual evaluations of the batched solve (10 LM iterations for xyz)
   max_shift: 2.0           # m; a refinement moving the centre further is rejected and counted
   max_rel_size_change: 0.3 # full state: a size changing by more than this fraction is rejected

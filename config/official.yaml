@@ -7,6 +7,7 @@ official:                  # behaviours of the official code
   sync_covariance: true    # P grows only at sync ticks, by the unscaled Q
   tick_records: true       # an async tick counts as one mid frame, a sync tick as none (not rate invariant)
   raw_birth_score: true    # a new track reports its raw 3D score
+  integer_pixels: true     # every projected box (fusion, stage 3, async, coverage, GAAM) truncated to pixels
 
 switches:                  # the paper's ablation, Exp0..Exp7
   use_async: true          # track camera-only (async) ticks: the 4 Hz camera stream
@@ -25,7 +26,6 @@ timing:
 
 gaam:
   state: xyz               # xyz (official default) | full: x, y, z, w, l, h, yaw (the paper's claim)
-  integer_projection: true   # official: every projected box (fusion, stage 3, async, GAAM) truncated to pixels
   max_nfev: 40             # residual evaluations of the batched solve (10 LM iterations for xyz)
   max_shift: 2.0           # m; a refinement moving the centre further is rejected and counted
   max_rel_size_change: 0.3 # full state: a size changing by more than this fraction is rejected

@@ -48,7 +48,7 @@ def test_shipped_config_loads_with_reference_numbers():
     assert (cfg.gaam.max_nfev, cfg.gaam.prior_sigma_position, cfg.gaam.prior_sigma_size) == (40, 2.0, 0.2)
     assert cfg.fate.camera_motion_update is False and cfg.timing.q_reference_dt == 0.5
     assert cfg.official == OfficialSettings(fixed_dt=False, sync_covariance=False, tick_records=False,
-                                            raw_birth_score=False)
+                                            raw_birth_score=False, integer_pixels=False)
     assert load_config(default_config_path()).classes.alpha.tolist() == p.alpha.tolist()
 
 
@@ -76,6 +76,8 @@ def test_wrong_types_are_errors_naming_the_key(raw):
     assert "classes.car.alpha" in _bad(raw, lambda r: r["classes"]["car"].update(alpha=float("nan")))
     assert "official_compat' (now the section 'official')" in _bad(raw, lambda r: r.update(official_compat=True))
     assert "classes.car" in _bad(raw, lambda r: r["classes"].update(car=[1, 2]))
+    moved = _bad(raw, lambda r: r["gaam"].update(integer_projection=True))
+    assert "'gaam.integer_projection' is now 'official.integer_pixels'" in moved and "test.yaml" in moved
     # integers are accepted where a number is expected
     r = copy.deepcopy(raw)
     r["classes"]["car"]["theta_fm"] = 1

@@ -162,19 +162,18 @@ def test_invalid_or_disjoint_projection_keeps_the_box_and_is_counted():
         assert stats == Counter({"gaam_refined": 0, "gaam_rejected": 2}), solver
 
 
-def test_integer_projection_leaves_boxes_unchanged():
+def test_integer_pixels_leave_boxes_unchanged():
     rng = np.random.default_rng(9)
     truth = _truth(30, rng)
     cams, cam_index, box2d = _targets(truth)
     start = truth.copy()
     start[:, :3] += rng.normal(0, 0.3, (30, 3))
     for solver in ("lm", "trf"):
-        settings = _settings(solver=solver, integer_projection=True, prior_sigma_position=WEAK_PRIOR)
-        out = refine(_dets(start), np.floor(box2d), cam_index, cams, settings, Counter())
+        settings = _settings(solver=solver, prior_sigma_position=WEAK_PRIOR)
+        out = refine(_dets(start), np.floor(box2d), cam_index, cams, settings, Counter(), integer_pixels=True)
         shift = np.linalg.norm(out.boxes[:, :3] - start[:, :3], axis=1)
         assert np.mean(shift < 1e-3) >= 0.9 and shift.max() < 0.2
-        float_out = refine(_dets(start), box2d, cam_index, cams, replace(settings, integer_projection=False),
-                           Counter())
+        float_out = refine(_dets(start), box2d, cam_index, cams, settings, Counter(), integer_pixels=False)
         assert np.linalg.norm(float_out.boxes[:, :3] - start[:, :3], axis=1).mean() > 0.05
 
 

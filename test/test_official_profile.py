@@ -18,7 +18,7 @@ from scene import cameras_at
 REPO = Path(__file__).resolve().parents[1]
 # every key in which the profile departs from nuscenes.yaml (docs/official_profile.md lists each with its effect)
 PROFILE_KEYS = {("official", "fixed_dt"), ("official", "sync_covariance"), ("official", "tick_records"),
-                ("official", "raw_birth_score"), ("gaam", "integer_projection"), ("association", "camera_time_shift")}
+                ("official", "raw_birth_score"), ("official", "integer_pixels"), ("association", "camera_time_shift")}
 PED = CLASS_INDEX["pedestrian"]
 LIMIT = 0.01        # cost limit on 1 - IoU2D of the integer-projection tests
 
@@ -45,7 +45,7 @@ def test_official_profile_differs_from_the_default_only_in_its_documented_keys()
     changed = {key for key in default if official[key] != default[key]}
     assert changed == PROFILE_KEYS
     cfg = load_config(config_path("official.yaml"))
-    assert all(vars(cfg.official).values()) and cfg.gaam.integer_projection and not cfg.association.camera_time_shift
+    assert all(vars(cfg.official).values()) and not cfg.association.camera_time_shift
     assert cfg.classes.theta_fm.tolist() == default_config().classes.theta_fm.tolist()
 
 
@@ -71,7 +71,7 @@ def test_compare_counts_on_hand_made_submissions(tmp_path, capsys):
     assert json.loads((tmp_path / "c.json").read_text())["equal"] == 1
 
 
-# ------------------------------------------------------------------ integer projection beyond GAAM
+# ------------------------------------------------------------------ official.integer_pixels beyond GAAM
 
 def _far_pedestrian():
     """A pedestrian 40 m ahead, its camera boxes (exact continuous projections) and a tight fusion limit."""

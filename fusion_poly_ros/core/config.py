@@ -76,6 +76,8 @@ class OfficialSettings:
     tick_records: bool = _flag()       # lifecycle: an async tick is one mid frame, a sync tick none (not rate
                                        # invariant); else each tick weighs the time it stands for (fate.py)
     raw_birth_score: bool = _flag()    # a new track reports its raw 3D score; else the fused score (paper Eq. 4)
+    integer_pixels: bool = _flag()     # every projected box (3D-2D fusion, stage 3, async matching, coverage,
+                                       # GAAM) truncated to whole pixels; else continuous projections
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,6 @@ class GaamSettings:
     """GAAM: solver, optimised state, budget, acceptance bounds and the Gaussian prior."""
 
     state: str = _choice("xyz", "full")
-    integer_projection: bool = _flag()
     max_nfev: int = _count(1, 10000)
     max_shift: float = _number(0, 100)                    # m
     max_rel_size_change: float = _number(0, 1)
@@ -185,6 +186,9 @@ class ClassParams:
     theta_del_uncovered: np.ndarray = _number(0, 1)
 
 
+# keys that moved: old 'section.key' -> new 'section.key' (the old one is refused with the new name)
+RENAMED: dict[str, str] = {"gaam.integer_projection": "official.integer_pixels"}
+
 SECTIONS: dict[str, type] = {"official": OfficialSettings, "switches": Switches, "timing": Timing, "gaam": GaamSettings,
                              "association": Association, "fate": Fate, "baseline": Baseline,
                              "camera_health": HealthSettings}
@@ -260,6 +264,10 @@ def _section(raw: dict, name: str, source: str) -> Any:
     if not isinstance(raw.get(name), dict):
         raise ConfigError(f"{source}: missing section '{name}'")
     kind = SECTIONS[name]
+    for key in raw[name]:
+        new = RENAMED.get(f"{name}.{key}")
+        if new:
+            raise ConfigError(f"{source}: '{name}.{key}' is now '{new}' (it governs every projection, not only GAAM)")
     body = _mapping(raw[name], [f.name for f in fields(kind)], name, source)
     return kind(**{f.name: f.metadata["spec"].check(body[f.name], f"{source}: {name}.{f.name}")
                    for f in fields(kind)})

@@ -28,15 +28,15 @@ STATE_COLUMNS = {"xyz": np.array([0, 1, 2]), "full": np.array([0, 1, 2, 3, 4, 5,
 class _Problem:
     """Residuals of all mixed boxes of one tick; every box is projected into its own camera."""
 
-    def __init__(self, boxes0, targets, cam_index, cameras, settings: GaamSettings):
-        self.b0, self.targets, self.settings = boxes0, targets, settings
+    def __init__(self, boxes0, targets, cam_index, cameras, settings: GaamSettings, integer_pixels: bool):
+        self.b0, self.targets, self.settings, self.integer_pixels = boxes0, targets, settings, integer_pixels
         self.cols = STATE_COLUMNS[settings.state]
         views = [cameras[c] for c in cam_index]
         self.K = np.array([v.K for v in views]).reshape(-1, 3, 3)
         self.T = np.array([v.world_to_cam for v in views]).reshape(-1, 4, 4)
         self.size = np.array([(v.width, v.height) for v in views], dtype=np.float64).reshape(-1, 2)
         # centre-only states with exact bounds: the corners move rigidly and the image Jacobian is analytic
-        self.analytic = (settings.state == "xyz" and not settings.integer_projection
+        self.analytic = (settings.state == "xyz" and not integer_pixels
                          and bool(np.all(self.K[:, 2] == [0.0, 0.0, 1.0])))
         if self.analytic:
             R, t = self.T[:, :3, :3], self.T[:, :3, 3]
@@ -55,7 +55,7 @@ class _Problem:
         """IoU of boxes b (one per row of `idx`, default all) with their targets; -1 where not projectable."""
         idx = np.arange(len(self.b0)) if idx is None else idx
         box2d, valid = project_boxes_multi(b[:, None], self.K[idx], self.T[idx], self.size[idx, 0],
-                                           self.size[idx, 1], self.settings.integer_projection)
+                                           self.size[idx, 1], self.integer_pixels)
         return np.where(valid[:, 0], iou_2d_pairs(box2d[:, 0], self.targets[idx]), -1.0)   # -1: residual 2
 
     def prior_scale(self) -> np.ndarray:
@@ -108,11 +108,13 @@ def clipped_bounds(pix: np.ndarray, KR: np.ndarray, size: np.ndarray, exact: np.
 
 
 def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras: tuple[CameraView, ...],
-           settings: GaamSettings, stats: Counter) -> Detections3D:
-    """Refined copy of `mix`; boxes whose solve fails or diverges keep their original state (counted)."""
+           settings: GaamSettings, stats: Counter, *, integer_pixels: bool = False) -> Detections3D:
+    """Refined copy of `mix`; boxes whose solve fails or diverges keep their original state (counted).
+    integer_pixels: projections truncated to whole pixels, as the official code (official.integer_pixels)."""
     if len(mix) == 0:
         return mix
-    prob = _Problem(mix.boxes, np.asarray(box2d, dtype=np.float64), np.asarray(cam_index), cameras, settings)
+    prob = _Problem(mix.boxes, np.asarray(box2d, dtype=np.float64), np.asarray(cam_index), cameras, settings,
+                    integer_pixels)
     k, d = len(mix), len(prob.cols)
     try:
         if settings.solver == "trf":

@@ -182,11 +182,11 @@ class FusionPolyTracker:
         sw, p = self.cfg.switches, self.params
         # 3D-2D fusion is pre-processing, not FACM: with every switch off (the paper's baseline) mix rows still
         # bypass the pure-3D score filter and NMS; only GAAM and the cascade are switched.
-        fused = self._timed("fusion", fuse, dets, cameras, p, self.gaam.integer_projection, self.stats)
+        fused = self._timed("fusion", fuse, dets, cameras, p, self.cfg.official.integer_pixels, self.stats)
         pure3d, pure3d_covered = self._timed("nms", self._filter_pure3d, fused)
         mix = fused.mix
         if sw.gaam and len(mix):
-            mix = self._timed("gaam", refine, mix, fused.mix_box2d, fused.mix_camera, cameras, self.gaam, self.stats)
+            mix = self._timed("gaam", self._refine, mix, fused.mix_box2d, fused.mix_camera, cameras)
         groups = [(mix, fused.mix_s2d, np.ones(len(mix), bool), p.theta_fm, UpdateKind.MIX),
                   (pure3d, np.zeros(len(pure3d)), pure3d_covered, p.theta_sm, UpdateKind.LIDAR)]
         if not sw.facm:
@@ -206,6 +206,11 @@ class FusionPolyTracker:
             self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
         for d, s2d, cov, kind in births:
             self._birth(d, s2d, cov, kind)
+
+    def _refine(self, mix: Detections3D, box2d: np.ndarray, camera: np.ndarray,
+                cameras: tuple[CameraView, ...]) -> Detections3D:
+        integer = self.cfg.official.integer_pixels
+        return refine(mix, box2d, camera, cameras, self.gaam, self.stats, integer_pixels=integer)
 
     def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick."""
@@ -228,7 +233,7 @@ class FusionPolyTracker:
         """Which predicted tracks a tick camera could see (all of them with the coverage switch off)."""
         if not self.cfg.switches.coverage:
             return np.ones(len(self.tracks), bool)
-        return covered(self._track_output(np.arange(len(self.tracks)))[0], cameras, self.gaam.integer_projection)
+        return covered(self._track_output(np.arange(len(self.tracks)))[0], cameras, self.cfg.official.integer_pixels)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches.facm:
@@ -252,7 +257,7 @@ class FusionPolyTracker:
         boxes, vel = prior[0][idx], prior[1][idx]
         shift = self.cfg.association.camera_time_shift
         m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
-                     self.gaam.integer_projection, self.stats)
+                     self.cfg.official.integer_pixels, self.stats)
         if not len(m.track):
             return
         local = np.unique(m.track)

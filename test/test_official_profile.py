@@ -84,7 +84,7 @@ def _far_pedestrian():
     return box, cams, front
 
 
-def test_integer_projection_applies_to_the_3d_2d_fusion():
+def test_integer_pixels_apply_to_the_3d_2d_fusion():
     box, cams, front = _far_pedestrian()
     params = replace(default_config().classes, fusion_thre=np.full(7, LIMIT))
     dets = Detections3D(box, None, np.array([0.8]), np.array([PED]))
@@ -95,7 +95,7 @@ def test_integer_projection_applies_to_the_3d_2d_fusion():
     assert len(truncated.pure2d[front]) == 1                       # the 2D box stays unmatched
 
 
-def test_integer_projection_applies_to_the_2d_association():
+def test_integer_pixels_apply_to_the_2d_association():
     box, cams, front = _far_pedestrian()
     args = (box, np.array([PED]), np.zeros((1, 2)), cams, tuple(c.dets for c in cams), 0.0, np.full(7, LIMIT))
     assert match_2d(*args, time_shift=False, integer=False).camera.tolist() == [front]

@@ -153,3 +153,26 @@ def test_gated_cost_feeds_assign():
     cost = gated_cost(sim, np.array([0, 0]), np.array([0, 1]), dist, 3.0)
     rows, cols = assign(cost, 1.0)
     assert list(zip(rows.tolist(), cols.tolist())) == [(1, 0)]
+
+
+def test_image_cost_kernel_equals_gated_numpy_iou_bit_for_bit():
+    """The compiled class-gated 1 - IoU equals gated_cost(iou_2d) exactly, with invalid rows, zero-area and
+    NaN boxes, and a hand-computed pair: [0, 0, 2, 2] vs [1, 1, 3, 3] overlap 1 of 7, cost 6/7."""
+    from fusion_poly_ros.core.geometry import iou_2d
+    from fusion_poly_ros.core.kernels import image_cost_kernel
+    rng = np.random.default_rng(3)
+    a = np.sort(rng.uniform(0, 50, (40, 2, 2)), axis=1).reshape(40, 4)[:, [0, 2, 1, 3]]
+    b = np.sort(rng.uniform(0, 50, (30, 2, 2)), axis=1).reshape(30, 4)[:, [0, 2, 1, 3]]
+    a[0], b[0] = [0, 0, 2, 2], [1, 1, 3, 3]
+    a[1, 2], b[1, 3] = a[1, 0], b[1, 1]           # zero-area boxes
+    a[2, 1], b[2, 0] = np.nan, np.nan
+    a[3], b[3] = [5, 5, 6, 6], [5, 5, 6, 6]       # equal boxes, IoU 1
+    valid = rng.random(40) > 0.2
+    valid[:4] = True
+    la, lb = rng.integers(0, 3, 40), rng.integers(0, 3, 30)
+    la[:4], lb[:4] = 0, 0
+    want = gated_cost(iou_2d(a, b, valid), la, lb)
+    got = image_cost_kernel(a, b, valid, la, lb)
+    assert got[0, 0] == pytest.approx(6 / 7) and got[3, 3] == 0.0
+    assert np.isinf(got[la[:, None] != lb[None, :]]).all()
+    np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))

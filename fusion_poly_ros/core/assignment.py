@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-from .geometry import iou_2d
+from .kernels import image_cost_kernel
 
 MAX_PAIRS = 5000      # eligible pairs per solve (nuScenes density: <= 100, 3x density: <= 330)
 DENSE_MAX = 600       # rows + columns up to which the dense solver is used (3x nuScenes density: <= 430)
@@ -94,16 +94,19 @@ def match_image_boxes(box2d: np.ndarray, valid: np.ndarray, row_label: np.ndarra
                       det_boxes: np.ndarray, det_label: np.ndarray, col_limit: np.ndarray,
                       stats: Counter | None = None):
     """`assign` on cost 1 - IoU2D, class-gated, of projected boxes (rows; invalid ones have IoU 0) to 2D
-    detections. The IoU matrix is built for the valid rows only when no limit pair reaches 1, where an
-    invalid row's cost could not be eligible. Returns matched (rows, cols)."""
+    detections (compiled: `kernels.image_cost_kernel`). The cost matrix is built for the valid rows only when
+    no limit pair reaches 1, where an invalid row's cost could not be eligible. Returns matched (rows, cols)."""
     row_limit = np.asarray(row_limit, dtype=np.float64)
     col_limit = np.asarray(col_limit, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
     if len(row_limit) and len(col_limit) and min(row_limit.max(), col_limit.max()) < 1.0:
         rows = np.flatnonzero(valid)
-        cost = gated_cost(iou_2d(box2d[rows], det_boxes), row_label[rows], det_label)
     else:
         rows = np.arange(len(box2d))
-        cost = gated_cost(iou_2d(box2d, det_boxes, valid), row_label, det_label)
+    a = np.ascontiguousarray(np.asarray(box2d, dtype=np.float64).reshape(-1, 4)[rows])
+    b = np.ascontiguousarray(np.asarray(det_boxes, dtype=np.float64).reshape(-1, 4))
+    labels = np.ascontiguousarray(np.asarray(row_label, dtype=np.int64)[rows])
+    cost = image_cost_kernel(a, b, np.ascontiguousarray(valid[rows]), labels,
+                             np.ascontiguousarray(det_label, dtype=np.int64))
     r, c = assign(cost, row_limit[rows], col_limit, stats=stats)
     return rows[r], c
-

@@ -112,7 +112,8 @@ def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras:
     """Refined copy of `mix`; boxes whose solve fails or diverges keep their original state (counted)."""
     if len(mix) == 0:
         return mix
-    prob = _Problem(mix.boxes, np.asarray(box2d, dtype=np.float64), np.asarray(cam_index), cameras, settings)
+    prob = _Problem(mix.boxes, np.ascontiguousarray(box2d, dtype=np.float64), np.asarray(cam_index), cameras,
+                    settings)
     k, d = len(mix), len(prob.cols)
     try:
         if settings.solver == "trf":

@@ -253,4 +253,29 @@ def warm_up() -> None:
     clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
     iou_gradient_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1), np.ones(1, dtype=np.bool_))
     clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
+    image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                      np.zeros(1, dtype=np.int64))
     _warm = True
+
+
+@njit(cache=True)
+def image_cost_kernel(a, b, valid_a, label_a, label_b):
+    """Class-gated 1 - IoU (N, M) of image boxes a (N, 4) against b (M, 4), as assignment.gated_cost of
+    geometry.iou_2d: IoU 0 for zero-area unions and for rows that are not `valid_a`, +inf across classes."""
+    n, m = a.shape[0], b.shape[0]
+    cost = np.empty((n, m))
+    for i in range(n):
+        area_a = (a[i, 2] - a[i, 0]) * (a[i, 3] - a[i, 1])
+        for j in range(m):
+            if label_a[i] != label_b[j]:
+                cost[i, j] = np.inf
+                continue
+            iou = 0.0
+            if valid_a[i]:
+                iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
+                ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
+                inter = iw * ih
+                union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
+                iou = inter / union if union > 0 else 0.0
+            cost[i, j] = 1.0 - iou
+    return cost

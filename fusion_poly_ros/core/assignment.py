@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-from .kernels import image_cost_kernel
+from .kernels import dense_square, eligible_pairs, image_cost_kernel
 
 MAX_PAIRS = 5000      # eligible pairs per solve (nuScenes density: <= 100, 3x density: <= 330)
 DENSE_MAX = 600       # rows + columns up to which the dense solver is used (3x nuScenes density: <= 430)
@@ -24,16 +24,15 @@ def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAI
     stats["assign_pairs_over_cap"]), and problems larger than DENSE_MAX rows + columns are solved on the
     sparse graph of eligible pairs. Returns matched (rows, cols).
     """
-    cost = np.asarray(cost, dtype=np.float64)
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
     r, m = cost.shape
     if col_limit is None:
         if np.ndim(row_limit) != 0:
             raise ValueError("assign: col_limit is required when row_limit is per row")
         col_limit = row_limit
-    row_limit = np.broadcast_to(np.asarray(row_limit, dtype=np.float64), (r,))
-    col_limit = np.broadcast_to(np.asarray(col_limit, dtype=np.float64), (m,))
-    eligible = np.isfinite(cost) & (cost <= np.minimum(row_limit[:, None], col_limit[None, :]))
-    n_pairs = int(np.count_nonzero(eligible))
+    row_limit = np.ascontiguousarray(np.broadcast_to(np.asarray(row_limit, dtype=np.float64), (r,)))
+    col_limit = np.ascontiguousarray(np.broadcast_to(np.asarray(col_limit, dtype=np.float64), (m,)))
+    eligible, n_pairs = eligible_pairs(cost, row_limit, col_limit)
     if n_pairs > max_pairs:
         i, j = np.nonzero(eligible)
         cut = np.argsort(cost[i, j], kind="stable")[max_pairs:]
@@ -44,20 +43,17 @@ def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAI
     cols = np.flatnonzero(eligible.any(axis=0))
     if len(rows) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    solve = _solve_dense if len(rows) + len(cols) <= DENSE_MAX else _solve_sparse
-    ri, ci = solve(cost[rows][:, cols], eligible[rows][:, cols], row_limit[rows] / 2, col_limit[cols] / 2)
+    if len(rows) + len(cols) <= DENSE_MAX:
+        ri, ci = _solve_dense(dense_square(cost, eligible, rows, cols, row_limit, col_limit), len(rows), len(cols))
+    else:
+        ri, ci = _solve_sparse(cost[rows][:, cols], eligible[rows][:, cols], row_limit[rows] / 2,
+                               col_limit[cols] / 2)
     return rows[ri], cols[ci]
 
 
-def _solve_dense(cost: np.ndarray, eligible: np.ndarray, row_dummy: np.ndarray, col_dummy: np.ndarray):
-    """The (R+C)-square matrix: `cost` top-left, real-to-dummy pairs on two diagonals, dummy-to-dummy zeros."""
-    nr, nc = cost.shape
-    big = np.zeros((nr + nc, nr + nc))
-    big[:nr, :nc] = np.where(eligible, cost, np.inf)
-    big[:nr, nc:] = np.inf
-    big[nr:, :nc] = np.inf
-    big[np.arange(nr), nc + np.arange(nr)] = row_dummy
-    big[nr + np.arange(nc), np.arange(nc)] = col_dummy
+def _solve_dense(big: np.ndarray, nr: int, nc: int):
+    """Solve the (R+C)-square matrix of `kernels.dense_square`: real pairs top-left, real-to-dummy pairs on
+    two diagonals at limit/2, dummy-to-dummy zeros."""
     ri, ci = linear_sum_assignment(big)
     real = (ri < nr) & (ci < nc)
     return ri[real], ci[real]

@@ -255,6 +255,9 @@ def warm_up() -> None:
     clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
     image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.zeros(1, dtype=np.int64))
+    eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
+    dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
+                 np.ones(1))
     _warm = True
 
 
@@ -279,3 +282,39 @@ def image_cost_kernel(a, b, valid_a, label_a, label_b):
                 iou = inter / union if union > 0 else 0.0
             cost[i, j] = 1.0 - iou
     return cost
+
+
+@njit(cache=True)
+def eligible_pairs(cost, row_limit, col_limit):
+    """`assignment.assign`'s eligible pairs (N, M): finite cost at most min(row limit, column limit) (a NaN limit
+    or cost is never eligible), and their count."""
+    n, m = cost.shape
+    eligible = np.zeros((n, m), dtype=np.bool_)
+    count = 0
+    for i in range(n):
+        for j in range(m):
+            c = cost[i, j]
+            if c != c or c == np.inf or c == -np.inf:
+                continue
+            if c <= _nan_min(row_limit[i], col_limit[j]):
+                eligible[i, j] = True
+                count += 1
+    return eligible, count
+
+
+@njit(cache=True)
+def dense_square(cost, eligible, rows, cols, row_limit, col_limit):
+    """The (R+C)-square LAP matrix of the eligible rows and columns: cost[rows][:, cols] where eligible (+inf
+    elsewhere) top-left, row r's dummy at row_limit / 2 on (r, C + r), column c's at col_limit / 2 on (R + c, c),
+    +inf on the other real-to-dummy pairs, zeros between dummies."""
+    nr, nc = len(rows), len(cols)
+    big = np.zeros((nr + nc, nr + nc))
+    for a in range(nr):
+        for b in range(nc):
+            big[a, b] = cost[rows[a], cols[b]] if eligible[rows[a], cols[b]] else np.inf
+        for b in range(nr):
+            big[a, nc + b] = row_limit[rows[a]] / 2 if a == b else np.inf
+    for a in range(nc):
+        for b in range(nc):
+            big[nr + a, b] = col_limit[cols[a]] / 2 if a == b else np.inf
+    return big

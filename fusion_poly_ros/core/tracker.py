@@ -171,7 +171,7 @@ class FusionPolyTracker:
             tr.X[idx, :d] = X
             if grow_cov:
                 Q = self._noise[model][0][tr.label[idx]] * q_scale
-                tr.P[np.ix_(idx, range(d), range(d))] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
+                tr.P[idx, :d, :d] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
         tr.covered = self._track_coverage(cameras)
         tr.score = self.life.predict(tr.score, tr.label, tick.sync, self._e, tr.covered)
         tr.age += 1
@@ -276,7 +276,7 @@ class FusionPolyTracker:
             R = self._noise[model][1][tr.label[r]]
             X, P = kf_update(tr.X[r, :d], tr.P[r, :d, :d], z[sel], z_hat, H, R, motion.YAW_INDEX[model])
             tr.X[r, :d] = X
-            tr.P[np.ix_(r, range(d), range(d))] = P
+            tr.P[r, :d, :d] = P
         tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows], tr.covered[rows])
         self._record_hit(rows, kind)
 
@@ -299,7 +299,7 @@ class FusionPolyTracker:
                 res = image_update(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel], cameras[c], dt,
                                    self._camera_noise)
                 tr.X[rr, :d] = res.X
-                tr.P[np.ix_(rr, range(d), range(d))] = res.P
+                tr.P[rr, :d, :d] = res.P
                 self.stats["camera_motion_updates"] += int(res.updated.sum())
                 self.stats["camera_motion_gated"] += int(res.gated.sum())
                 self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())

@@ -215,3 +215,41 @@ def test_empty_input():
     assert box.shape == (0, 4) and valid.shape == (0,)
     uv, depth = project_points(np.zeros((0, 3)), K, w2c)
     assert uv.shape == (0, 2) and depth.shape == (0,)
+
+
+def _may_meet_reference(b, K, T, width):
+    """The culling test written out with numpy: plane normals (depth, u >= 0, u <= W) and offsets, each box's
+    extent along them, and the margin."""
+    planes = np.zeros((len(K), 3, 3))
+    planes[:, 0, 2] = 1.0
+    planes[:, 1:] = np.stack([K[:, 0], width[:, None] * K[:, 2] - K[:, 0]], axis=1)
+    normals, offsets = planes @ T[:, :3, :3], (planes @ T[:, :3, 3:])[..., 0]
+    c, s = np.cos(b[None, :, 6]), np.sin(b[None, :, 6])
+    nx, ny, nz = (normals[..., k, None] for k in range(3))
+    extent = 0.5 * (np.abs(nx * c + ny * s) * b[:, 4] + np.abs(ny * c - nx * s) * b[:, 3] + np.abs(nz) * b[:, 5])
+    centre = normals @ b[:, :3].T + offsets[..., None]
+    margin = 1e-9 * (np.abs(centre) + extent) + 1e-9
+    return ~((centre[:, 0] - extent[:, 0] < -margin[:, 0]) | (centre[:, 1:] + extent[:, 1:] < -margin[:, 1:]).any(1))
+
+
+def test_culling_kernel_equals_numpy_and_culls_only_invalid_boxes():
+    """The compiled cull keeps exactly the box-camera pairs of the numpy formula, and every pair it culls is
+    invalid under the exact test (`_box_bounds` on all pairs, no culling)."""
+    from fusion_poly_ros.core.projection import _box_bounds, _may_meet_image
+    ims = list(_rig().values())[:6]
+    K = np.array([np.array(im["cam_intrinsic"], dtype=float) for im in ims])
+    T = np.array([_world_to_cam(im) for im in ims])
+    width = np.full(len(K), float(W))
+    ego = np.array(ims[0]["ego2global_translation"])
+    rng = np.random.default_rng(5)
+    n = 400
+    boxes = np.column_stack([ego[0] + rng.uniform(-40, 40, n), ego[1] + rng.uniform(-40, 40, n),
+                             ego[2] + rng.uniform(-1, 2, n), rng.uniform(0.5, 3, n), rng.uniform(0.5, 8, n),
+                             rng.uniform(1, 3, n), rng.uniform(-np.pi, np.pi, n)])
+    keep = _may_meet_image(boxes, K, T, width)
+    np.testing.assert_array_equal(keep, _may_meet_reference(boxes, K, T, width))
+    assert 0 < keep.sum() < keep.size
+    cam, row = np.nonzero(~keep)
+    pc = T[cam, :3, :3] @ np.swapaxes(corners(boxes[row]), 1, 2) + T[cam, :3, 3:]
+    _, valid = _box_bounds(pc, K[cam], np.column_stack([width[cam], np.full(len(cam), float(H))]))
+    assert not valid.any()

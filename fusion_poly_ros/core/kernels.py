@@ -255,6 +255,7 @@ def warm_up() -> None:
     clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
     image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.zeros(1, dtype=np.int64))
+    may_meet_kernel(np.ones((1, 3, 3)), np.ones((1, 3, 1)), np.ones((1, 1)), np.ones((1, 1)), np.ones((1, 1, 7)))
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
@@ -318,3 +319,30 @@ def dense_square(cost, eligible, rows, cols, row_limit, col_limit):
         for b in range(nc):
             big[nr + a, b] = col_limit[cols[a]] / 2 if a == b else np.inf
     return big
+
+
+@njit(cache=True)
+def may_meet_kernel(normals, centre, cos, sin, b):
+    """`projection._may_meet_image`'s test, (C, N): False where box n certainly misses camera c. normals (C, 3, 3)
+    of the depth and side planes, the box centres' plane values centre (C, 3, N), cos / sin of the yaws and the
+    boxes b, each (C or 1, N, ...). A box's extent along normal k is half |n . l-axis| l + |n . w-axis| w +
+    |n_z| h; the test is centre -/+ extent against a margin of 1e-9 (|centre| + extent) + 1e-9."""
+    C, N = centre.shape[0], centre.shape[2]
+    out = np.empty((C, N), dtype=np.bool_)
+    for c in range(C):
+        g = c if b.shape[0] > 1 else 0
+        for n in range(N):
+            co, si = cos[g, n], sin[g, n]
+            keep = True
+            for k in range(3):
+                nx, ny, nz = normals[c, k, 0], normals[c, k, 1], normals[c, k, 2]
+                extent = 0.5 * (abs(nx * co + ny * si) * b[g, n, 4] + abs(ny * co - nx * si) * b[g, n, 3]
+                                + abs(nz) * b[g, n, 5])
+                ctr = centre[c, k, n]
+                margin = 1e-9 * (abs(ctr) + extent) + 1e-9
+                if k == 0:
+                    keep &= not (ctr - extent < -margin)          # no corner behind the camera
+                else:
+                    keep &= not (ctr + extent < -margin)          # not every corner past this side
+            out[c, n] = keep
+    return out

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .geometry import corners
-from .kernels import clip_bounds_kernel
+from .kernels import clip_bounds_kernel, may_meet_kernel
 from .types import CameraView
 
 _PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])            # 28 segments
@@ -61,16 +61,10 @@ def _may_meet_image(b: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, widt
     normals = planes @ world_to_cam[:, :3, :3]                                 # (C, 3, 3) world coordinates
     offsets = (planes @ world_to_cam[:, :3, 3:])[..., 0]
     offsets[~standard, 1:] = 1.0                                               # never culls there
-    b = b.reshape((-1,) + b.shape[-2:])[:, None]                               # (C or 1, 1, N, 7)
-    c, s = np.cos(b[..., 6]), np.sin(b[..., 6])
-    nx, ny, nz = (normals[..., k, None] for k in range(3))                     # (C, 3, 1)
-    extent = 0.5 * (np.abs(nx * c + ny * s) * b[..., 4] + np.abs(ny * c - nx * s) * b[..., 3]
-                    + np.abs(nz) * b[..., 5])                                  # (C, 3, N)
-    centre = normals @ np.swapaxes(b[:, 0, :, :3], 1, 2) + offsets[..., None]
-    margin = 1e-9 * (np.abs(centre) + extent) + 1e-9
-    behind = centre[:, 0] - extent[:, 0] < -margin[:, 0]                      # some corner at z < 0
-    beyond = (centre[:, 1:] + extent[:, 1:] < -margin[:, 1:]).any(axis=1)     # every corner past one side
-    return ~(behind | beyond)
+    b = b.reshape((-1,) + b.shape[-2:])                                         # (C or 1, N, 7)
+    centre = normals @ np.swapaxes(b[..., :3], 1, 2) + offsets[..., None]      # (C, 3, N)
+    return may_meet_kernel(np.ascontiguousarray(normals), np.ascontiguousarray(centre), np.cos(b[..., 6]),
+                           np.sin(b[..., 6]), np.ascontiguousarray(b))
 
 
 def _box_bounds(pc: np.ndarray, K: np.ndarray, size: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
@@ -149,9 +150,9 @@ class CameraModel:
     cam_to_ego: np.ndarray
     frame_id: str = ""
 
-    @property
+    @cached_property
     def ego_to_cam(self) -> np.ndarray:
-        """T_cam<-ego."""
+        """T_cam<-ego (computed once per model)."""
         return invert(self.cam_to_ego)
 
 
@@ -161,22 +162,28 @@ class CameraRegistry:
     def __init__(self) -> None:
         self._intrinsics: dict[str, tuple[np.ndarray, int, int, str]] = {}
         self._extrinsics: dict[str, np.ndarray] = {}
+        self._models: dict[str, CameraModel] = {}          # built from the latest calibration, per camera
 
     def set_intrinsics(self, name: str, K: np.ndarray, width: int, height: int, frame_id: str = "") -> None:
         """Store K (3x3), image size and the camera's frame id."""
         self._intrinsics[name] = (np.asarray(K, dtype=np.float64).reshape(3, 3), int(width), int(height),
                                   norm_frame(frame_id))
+        self._models.pop(name, None)
 
     def set_extrinsics(self, name: str, cam_to_ego: np.ndarray) -> None:
         """Store T_ego<-cam (4x4)."""
         self._extrinsics[name] = np.asarray(cam_to_ego, dtype=np.float64).reshape(4, 4)
+        self._models.pop(name, None)
 
     def get(self, name: str) -> CameraModel | None:
         """The camera's model, or None while intrinsics or extrinsics are missing."""
-        if name not in self._intrinsics or name not in self._extrinsics:
-            return None
-        K, w, h, frame = self._intrinsics[name]
-        return CameraModel(name, K, w, h, self._extrinsics[name], frame)
+        model = self._models.get(name)
+        if model is None:
+            if name not in self._intrinsics or name not in self._extrinsics:
+                return None
+            K, w, h, frame = self._intrinsics[name]
+            model = self._models[name] = CameraModel(name, K, w, h, self._extrinsics[name], frame)
+        return model
 
 
 def transform_detections(dets: Detections3D, world_from_frame: np.ndarray) -> Detections3D:

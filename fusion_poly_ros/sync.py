@@ -142,6 +142,7 @@ class TimestampBuffer:
         msg = _Msg(stamp, self._order[source], source, payload, stamp if arrival is None else float(arrival))
         queue = self._lidar if source == LIDAR else self._pending[source]
         bisect.insort(queue, msg, key=_Msg.key)
+        self._candidate = None
         self._watermark[source] = max(self._watermark[source], stamp)
         self._newest = max(self._newest, stamp)
         if self._first is None:
@@ -204,6 +205,7 @@ class TimestampBuffer:
         self._intervals = {c: deque(maxlen=PERIOD_MEMORY) for c in self.cameras}
         self._lidar_closed = -math.inf
         self._camera_closed = -math.inf
+        self._candidate: tuple[_Candidate | None] | None = None      # _next_candidate's, while valid
 
     def _reset(self) -> None:
         self._drain()
@@ -234,6 +236,13 @@ class TimestampBuffer:
             members.discard(order.popleft())
 
     def _next_candidate(self) -> _Candidate | None:
+        """The next tick to form (kept until a message is accepted or a tick finalised: polls in between see the
+        same queues and watermarks, so they only re-check its age)."""
+        if self._candidate is None:
+            self._candidate = (self._find_candidate(),)
+        return self._candidate[0]
+
+    def _find_candidate(self) -> _Candidate | None:
         heads = [q[0] for q in self._pending.values() if q]
         first_cam = min(heads, key=_Msg.key) if heads else None
         lidar = self._lidar[0] if self._lidar else None
@@ -281,6 +290,7 @@ class TimestampBuffer:
         return _Candidate(latest, False, None, members, complete)
 
     def _finalise(self, cand: _Candidate) -> None:
+        self._candidate = None
         for cam, m in cand.members.items():
             self._pending[cam].remove(m)
         if cand.sync:

@@ -89,8 +89,9 @@ def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2")
     try:
         height, width = _uint(msg.height, "height", what), _uint(msg.width, "width", what)
         step, row_step = _uint(msg.point_step, "point_step", what), _uint(msg.row_step, "row_step", what)
-        fields = _field_map(msg.fields, what)
         big = bool(msg.is_bigendian)
+        key, dtype = _known_layout(columns, msg.fields, step, big)
+        fields = _field_map(msg.fields, what) if dtype is None else None
         data = _as_bytes(msg.data, what)
         stamp, frame_id = from_time(msg.header.stamp), str(msg.header.frame_id)
     except (AttributeError, TypeError) as exc:
@@ -102,13 +103,30 @@ def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2")
         raise DecodeError(f"{what}: row_step {row_step} < width {width} * point_step {step}")
     if len(data) != row_step * height:
         raise DecodeError(f"{what}: data has {len(data)} bytes, expected row_step*height = {row_step * height}")
-    dtype = _row_dtype(columns, fields, step, big, what)
+    if dtype is None:
+        dtype = _row_dtype(columns, fields, step, big, what)
+        if key is not None and len(_DTYPES) < _DTYPES_MAX:
+            _DTYPES[key] = dtype
     if row_step != width * step:
         data = data.reshape(height, row_step)[:, :width * step].reshape(-1)
     rows = np.frombuffer(data.tobytes(), dtype=dtype, count=n)
     with np.errstate(invalid="ignore"):          # signalling-NaN bit patterns are fine: rows get dropped
         cols = {c.name: rows[c.name].astype(np.float64 if c.accept == FLOATS else np.int64) for c in columns}
     return Table(cols, stamp, frame_id, n)
+
+
+_DTYPES: dict[tuple, np.dtype] = {}       # row dtypes of the field layouts seen (a few per process)
+_DTYPES_MAX = 64
+
+
+def _known_layout(columns: Sequence[Column], fields: Any, step: int, big: bool) -> tuple[tuple | None, Any]:
+    """The layout key of a message (its raw field values) and the row dtype built for it before, or None (then
+    the fields are validated and the dtype built as for a first message; unhashable layouts are not kept)."""
+    try:
+        key = (tuple(columns), step, big, tuple((f.name, f.datatype, f.offset, f.count) for f in fields))
+        return key, _DTYPES.get(key)
+    except (AttributeError, TypeError):
+        return None, None
 
 
 def _row_dtype(columns: Sequence[Column], fields: dict[str, Any], step: int, big: bool,

@@ -48,6 +48,8 @@ def drop_rows(n: int, checks: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[s
     """Rows failing no check, and per reason the count of rows whose first failing check it is (dict order)."""
     remaining = np.ones(n, dtype=bool)
     dropped: dict[str, int] = {}
+    if not np.logical_or.reduce(list(checks.values()), initial=False).any():   # the usual case: all rows pass
+        return remaining, dropped
     for reason, bad in checks.items():
         hit = remaining & bad
         count = int(np.count_nonzero(hit))

@@ -175,3 +175,37 @@ def test_direct_mcap_reader_gives_the_messages_rosbags_reads():
     assert [(t, ty, s, bytes(d)) for t, ty, s, d in direct] == [(t, ty, s, bytes(d)) for t, ty, s, d in reference]
     lidar = {layout.LIDAR_TOPIC}
     assert [m[2] for m in _read_mcap(files, lidar)] == [m[2] for m in reference if m[0] == layout.LIDAR_TOPIC]
+
+
+def _shuffled_mcap(path, chunk_size: int) -> list[tuple[str, int, bytes]]:
+    """An MCAP whose log times run backwards across and inside chunks, with ties; its messages in file order."""
+    from mcap.writer import Writer
+    rng = np.random.default_rng(4)
+    written = []
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=chunk_size)
+        w.start()
+        schema = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        chans = [w.register_channel(t, "cdr", schema) for t in ("/a", "/b")]
+        for k in range(300):
+            t, c = int(rng.integers(0, 40)) * 1000, int(rng.integers(0, 2))
+            data = k.to_bytes(4, "little")
+            w.add_message(chans[c], log_time=t, data=data, publish_time=t)
+            written.append((("/a", "/b")[c], t, data))
+        w.finish()
+    return written
+
+
+@pytest.mark.parametrize("chunk_size", [200, 1 << 20])
+def test_mcap_file_order_sorted_by_log_time_equals_mcaps_log_time_order(tmp_path, chunk_size):
+    """The direct reader's fast path (file order, stably sorted by log time) gives mcap's own log-time order:
+    ties in file order, across chunks whose time ranges overlap."""
+    from mcap.reader import make_reader
+    from fusion_poly_ros.bags.bagio import _read_mcap_file
+    path = tmp_path / "shuffled.mcap"
+    written = _shuffled_mcap(path, chunk_size)
+    with open(path, "rb") as f:
+        reference = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=True)]
+    got = [(t, s, d) for t, _, s, d in _read_mcap_file(path, None)]
+    assert got == reference == sorted(written, key=lambda m: m[1])
+    assert [m[2] for m in _read_mcap_file(path, {"/b"})] == [m[1] for m in reference if m[0] == "/b"]

@@ -170,12 +170,27 @@ def _read_mcap(files: Sequence[Path], wanted: set[str] | None) -> Iterator[tuple
 
 
 def _read_mcap_file(file: Path, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
+    """One file's messages in log-time order, ties in file order (chunk offset, then position in the chunk)."""
     from mcap.reader import make_reader
     with open(file, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(topics=wanted, log_time_order=True):
+        reader = make_reader(f)
+        for schema, channel, message in _log_time_ordered(reader, wanted):
             if schema is None:
                 raise ValueError(f"channel {channel.topic} has no schema")
             yield channel.topic, schema.name, message.log_time, message.data
+
+
+def _log_time_ordered(reader: Any, wanted: set[str] | None) -> Iterable[tuple[Any, Any, Any]]:
+    """mcap's log-time order: when the chunk index lists the chunks in file order, the file-order messages
+    stably sorted by log time (the same order; mcap's own ordering keeps a heap of every message); otherwise
+    mcap's ordered iteration."""
+    summary = reader.get_summary()
+    offsets = [c.chunk_start_offset for c in summary.chunk_indexes] if summary is not None else []
+    if not offsets or any(a >= b for a, b in zip(offsets, offsets[1:])):
+        return reader.iter_messages(topics=wanted, log_time_order=True)
+    messages = list(reader.iter_messages(topics=wanted, log_time_order=False))
+    messages.sort(key=lambda m: m[2].log_time)
+    return messages
 
 
 def _read_rosbags(path: Path, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:

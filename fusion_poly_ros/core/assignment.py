@@ -30,8 +30,7 @@ def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAI
         if np.ndim(row_limit) != 0:
             raise ValueError("assign: col_limit is required when row_limit is per row")
         col_limit = row_limit
-    row_limit = np.ascontiguousarray(np.broadcast_to(np.asarray(row_limit, dtype=np.float64), (r,)))
-    col_limit = np.ascontiguousarray(np.broadcast_to(np.asarray(col_limit, dtype=np.float64), (m,)))
+    row_limit, col_limit = _limits(row_limit, r), _limits(col_limit, m)
     eligible, n_pairs = eligible_pairs(cost, row_limit, col_limit)
     if n_pairs > max_pairs:
         i, j = np.nonzero(eligible)
@@ -49,6 +48,12 @@ def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAI
         ri, ci = _solve_sparse(cost[rows][:, cols], eligible[rows][:, cols], row_limit[rows] / 2,
                                col_limit[cols] / 2)
     return rows[ri], cols[ci]
+
+
+def _limits(limit, n: int) -> np.ndarray:
+    """A scalar or per-line limit as a contiguous (n,) float array."""
+    a = np.asarray(limit, dtype=np.float64)
+    return a if a.shape == (n,) and a.flags.c_contiguous else np.ascontiguousarray(np.broadcast_to(a, (n,)))
 
 
 def _solve_dense(big: np.ndarray, nr: int, nc: int):

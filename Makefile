@@ -16,6 +16,7 @@ $(VPY):
 
 $(STAMP): setup.py setup.cfg package.xml | $(VPY)
 	$(VPY) -m pip install $(ROS_WHEELS) -e '.[test,eval,tune]'
+	$(VPY) -c 'from fusion_poly_ros.core import kernels; kernels.warm_up()'   # compile the numba kernels' cache
 	touch $@
 
 # Isolated DDS: localhost-only discovery, a domain id of our own (1..100), logs in a temp dir.

@@ -13,7 +13,8 @@
 #              official run without its per-frame time files),
 #              OURS=head (default: time a clean export of the committed HEAD) or OURS=worktree,
 #              OURS_CONFIG (tracker YAML of our side, default config/nuscenes.yaml; official.yaml for the
-#              profile of the official code). The end compares the per-keyframe track counts of both sides.
+#              profile of the official code), REUSE_DATA=DIR (use DIR/data and DIR/bags, e.g. /tmp/abl/s0, instead
+#              of running synth and convert). The end compares the per-keyframe track counts of both sides.
 set -euo pipefail
 
 [ $# -ge 2 ] || { sed -n 5,16p "$0" >&2; exit 2; }
@@ -205,11 +206,17 @@ echo "== versions"
 echo "ours: $(git -C "$REPO" rev-parse --short HEAD) from $("$OURPY" -c 'import fusion_poly_ros,os;print(os.path.dirname(fusion_poly_ros.__file__))') ($("$OURPY" -c 'import sys,numpy,scipy,shapely;print(sys.version.split()[0],"numpy",numpy.__version__,"scipy",scipy.__version__,"shapely",shapely.__version__)'))"
 echo "official venv: $("$OFFPY" -c 'import sys,numpy,scipy,shapely,lap;print(sys.version.split()[0],"numpy",numpy.__version__,"scipy",scipy.__version__,"shapely",shapely.__version__,"lap",lap.__version__)')"
 
-echo "== data: $SCENES synthetic scenes, seed $SEED -> $DATA"
-"$FP" synth --out "$DATA" --scenes "$SCENES" --seed "$SEED" 2>/dev/null | tail -1
-rm -rf "$WORK/bags"
-"$FP" convert --dataroot "$DATA" --version v1.0-trainval --split val --det3d "$DATA/detections_3d.json" \
-    --det2d "$DATA/detections_2d.json" --out "$WORK/bags" 2>/dev/null | tail -1
+if [ -n "${REUSE_DATA:-}" ]; then            # an existing `synth` output and its converted bags
+    echo "== data: reusing $REUSE_DATA/data and $REUSE_DATA/bags"
+    rm -rf "$DATA" "$WORK/bags" && ln -s "$(cd "$REUSE_DATA" && pwd)/data" "$DATA"
+    ln -s "$(cd "$REUSE_DATA" && pwd)/bags" "$WORK/bags"
+else
+    echo "== data: $SCENES synthetic scenes, seed $SEED -> $DATA"
+    "$FP" synth --out "$DATA" --scenes "$SCENES" --seed "$SEED" 2>/dev/null | tail -1
+    rm -rf "$WORK/bags"
+    "$FP" convert --dataroot "$DATA" --version v1.0-trainval --split val --det3d "$DATA/detections_3d.json" \
+        --det2d "$DATA/detections_2d.json" --out "$WORK/bags" 2>/dev/null | tail -1
+fi
 
 echo "== ours: warm-up replay (untimed: loads, or on the export's first run compiles, the numba kernels)"
 "${PIN[@]}" "$FP" replay "$WORK/bags" --out "$WORK/ours/warmup.json" --jobs 1 >/dev/null 2>&1

@@ -1,11 +1,14 @@
-"""Compiled per-box kernels (numba, compiled once and cached on disk) for GAAM's inner loop.
+"""Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's inner loop, the projection's cull
+and hull-image clip, the class-gated image IoU cost of the 2D matchings and the LAP matrix of `assign`.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
-that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead. These kernels loop over
-the boxes instead and do the same IEEE operations in the same order as the numpy expressions they replaced
-(no fast-math, so no fused multiply-adds): the results are bit-identical. Matrix products stay in numpy (BLAS
-sums in its own order). numba caches the machine code in `__pycache__` beside this file (or, if that is not
-writable, in its user-wide cache directory), so only the first run on a machine compiles (a few seconds).
+that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
+projection likewise run a few dozen calls per camera on ~40-300 rows). These kernels loop over the boxes
+instead and do the same IEEE operations in the same order as the numpy expressions they replaced (no fast-math,
+so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
+products stay in numpy (BLAS sums in its own order). numba caches the machine code in `__pycache__` beside this
+file (or, if that is not writable, in its user-wide cache directory), so only the first run on a machine compiles
+(tens of seconds of CPU; `make venv` does it once).
 """
 from __future__ import annotations
 

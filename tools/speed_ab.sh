@@ -51,7 +51,8 @@ for i in $(seq "$ROUNDS"); do
             bench)  "${RUN[@]}" "$PY" -m fusion_poly_ros.cli bench --scenario "$SCENARIO" --cpu "$CPU" --json 2>/dev/null \
                         | tee "$WORK/bench_${short}_$i.json" | summary ;;
             replay) "${RUN[@]}" "$PY" -m fusion_poly_ros.cli replay "$BAGS" --out "$WORK/replay_$short.json" --jobs 1 \
-                        2>/dev/null | head -1
+                        > "$WORK/replay_${short}_$i.log" 2>/dev/null
+                    head -1 "$WORK/replay_${short}_$i.log"
                     md5sum "$WORK/replay_$short.json" ;;
             start)  "${RUN[@]}" "$PY" "$REPO/tools/node_start.py" 2>/dev/null | tail -1 ;;
             node)   echo; nice -n "${NICE:-0}" "$PY" -m fusion_poly_ros.cli bench --node --node-rates "$RATES" 2>&1 \

@@ -1,6 +1,5 @@
 """nuScenes readers and writers: hand-written files of each format (good and malformed) and the table reader."""
 import json
-import sys
 
 import numpy as np
 import pytest
@@ -9,7 +8,9 @@ from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D, 
 from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes import formats as F
 from fusion_poly_ros.nuscenes.geometry import invert_rigid, pose_matrix, quaternion_yaw, yaw_quaternion
-from fusion_poly_ros.nuscenes.tables import load_tables, split_scene_names
+from fusion_poly_ros.nuscenes import splits
+from fusion_poly_ros.nuscenes.splits import split_scene_names
+from fusion_poly_ros.nuscenes.tables import load_tables
 
 TOK_A, TOK_B = "a" * 32, "b" * 32
 SD = {cam: f"{i}" * 32 for i, cam in enumerate(("CAM_FRONT", "CAM_BACK"), start=1)}
@@ -362,9 +363,22 @@ def test_tables_errors(tmp_path, synth_root, monkeypatch):
         (broken / f"{name}.json").write_text((synth_root / "v1.0-trainval" / f"{name}.json").read_text())
     with pytest.raises(UserError, match=r"sensor\.json: nuScenes table not found"):
         load_tables(tmp_path, "v1.0-trainval", None)
-    monkeypatch.setitem(sys.modules, "nuscenes.utils.splits", None)
-    with pytest.raises(UserError, match="need nuscenes-devkit"):
-        split_scene_names("val", "v1.0-trainval")
+    monkeypatch.setattr(splits.importlib.util, "find_spec", lambda name: None)
+    splits._split_lists.cache_clear()
+    try:
+        with pytest.raises(UserError, match="need nuscenes-devkit"):
+            split_scene_names("val", "v1.0-trainval")
+    finally:
+        splits._split_lists.cache_clear()
+
+
+def test_split_lists_equal_the_devkits():
+    from nuscenes.utils.splits import create_splits_scenes
+    devkit = create_splits_scenes(verbose=False)
+    for split, version in (("train", "v1.0-trainval"), ("val", "v1.0-trainval"), ("test", "v1.0-test"),
+                           ("train_detect", "v1.0-trainval"), ("mini_val", "v1.0-mini")):
+        assert split_scene_names(split, version) == list(devkit[split])
+    assert len(split_scene_names("val", "v1.0-trainval")) == 150
 
 
 def test_tables_all_scenes_without_a_split(synth_root):

@@ -33,7 +33,8 @@ from .rig import CAMERA_RIG, IMAGE_HEIGHT, IMAGE_WIDTH, LIDAR_ROTATION, LIDAR_TR
 from .synth_noise import Snapshot, detect_2d, detect_3d, detect_statics, lidar_points
 from .synth_sensors import SensorTimes, sensor_times
 from .synth_world import CATEGORY, World, make_world, visible_fraction
-from .tables import LIDAR, split_scene_names
+from .splits import split_scene_names
+from .tables import LIDAR
 
 VERSION = "v1.0-trainval"
 DETECTIONS_3D = "detections_3d.json"

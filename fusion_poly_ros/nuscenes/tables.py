@@ -19,6 +19,7 @@ from fusion_poly_ros.errors import UserError
 
 from .formats import CameraTokens
 from .geometry import invert_rigid, pose_matrix, quaternion_yaw
+from .splits import split_scene_names
 
 LIDAR = "LIDAR_TOP"
 
@@ -36,12 +37,6 @@ CATEGORY_TO_CLASS: dict[str, str] = {
     "vehicle.trailer": "trailer",
     "vehicle.truck": "truck",
 }
-
-_SPLIT_VERSION = {
-    "train": "trainval", "val": "trainval", "train_detect": "trainval", "train_track": "trainval",
-    "mini_train": "mini", "mini_val": "mini", "test": "test",
-}
-
 
 @dataclass(frozen=True)
 class Pose:
@@ -165,21 +160,6 @@ class NuScenesTables:
         keyframe = {kf.token: dict(kf.cameras) for s in self.scenes for kf in s.keyframes}
         channel = {tok: f.camera for tok, f in self._frames.items()}
         return CameraTokens(keyframe=keyframe, channel=channel)
-
-
-def split_scene_names(split: str, version: str) -> list[str]:
-    """Scene names of an official split (needs nuscenes-devkit; imported lazily)."""
-    if split not in _SPLIT_VERSION:
-        raise UserError(f"unknown nuScenes split {split!r}; expected one of {', '.join(_SPLIT_VERSION)}")
-    if not version.endswith(_SPLIT_VERSION[split]):
-        raise UserError(f"split {split!r} does not belong to version {version!r} "
-                        f"(it needs a *{_SPLIT_VERSION[split]} version)")
-    try:
-        from nuscenes.utils.splits import create_splits_scenes
-    except ImportError as exc:
-        raise UserError("the official nuScenes split lists need nuscenes-devkit "
-                        f"(pip install nuscenes-devkit): {exc}") from exc
-    return list(create_splits_scenes(verbose=False)[split])
 
 
 def load_tables(dataroot: str | Path, version: str = "v1.0-trainval", split: str | None = "val",

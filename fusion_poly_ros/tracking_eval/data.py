@@ -18,10 +18,10 @@ import numpy as np
 
 from fusion_poly_ros.core.types import CLASS_INDEX, CLASSES
 from fusion_poly_ros.errors import UserError
+from fusion_poly_ros.nuscenes.splits import split_scene_names
 from fusion_poly_ros.nuscenes.tables import CATEGORY_TO_CLASS, LIDAR
 
 from .settings import BIKE_RACK, CLASS_RANGE, RACK_FILTERED
-from .splits import split_scene_names
 
 _RANGE = np.array([CLASS_RANGE[c] for c in CLASSES], dtype=np.float64)
 _RACK_CLASSES = np.array([CLASS_INDEX[c] for c in RACK_FILTERED])

@@ -125,3 +125,16 @@ def test_real_commands_package_follows_the_protocol():
     for name, module in cli.discover_commands().items():
         assert module.NAME == name and module.HELP
         assert callable(module.add_arguments) and callable(module.run)
+
+
+@pytest.mark.parametrize("command", ["ablation", "convert", "eval", "robustness", "tune"])
+def test_dataset_arguments_are_shared_and_check_the_split(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, "x", "--help"] if command == "eval" else [command, "--help"])
+    assert exit_info.value.code == 0
+    usage = capsys.readouterr().out
+    assert "--dataroot" in usage and "--version" in usage and "mini_val" in usage
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, "--dataroot", "D", "--split", "holdout"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'holdout'" in capsys.readouterr().err

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._types import positive_int
+from ._types import add_dataset_arguments, positive_int
 
 NAME = "ablation"
 HELP = ("run the paper's ablation Exp0..Exp7 (async data, FACM, FATE, GAAM) on bags, and Exp8/Exp9 (12 Hz camera "
@@ -11,9 +11,7 @@ HELP = ("run the paper's ablation Exp0..Exp7 (async data, FACM, FATE, GAAM) on b
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataroot", required=True, help="nuScenes root holding <version>/*.json (for the evaluation)")
-    parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
-    parser.add_argument("--split", default="val", help="evaluation split (default: val)")
+    add_dataset_arguments(parser, "nuScenes root holding <version>/*.json (for the evaluation)", "evaluation split")
     parser.add_argument("--bags", required=True, nargs="+", help="bags or directories of bags (from `convert`)")
     parser.add_argument("--bags-12hz", nargs="+", default=None,
                         help="12 Hz bags of the same scenes (from `synth --camera-rate 12`): adds Exp8 and Exp9")

@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import add_dataset_arguments
+
 NAME = "convert"
 HELP = "write one MCAP rosbag2 per nuScenes scene with the node's input topics (see docs/bags.md)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataroot", required=True, help="nuScenes root holding <version>/*.json")
-    parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
-    parser.add_argument("--split", default="val", help="official split whose scenes are converted (default: val)")
+    add_dataset_arguments(parser, "nuScenes root holding <version>/*.json", "official split whose scenes are converted")
     parser.add_argument("--det3d", required=True, help="3D detections: a nuScenes detection submission JSON")
     parser.add_argument("--det2d", default=None,
                         help="2D detections: Fusion-Poly 4 Hz JSON, EagerMOT JSON or a directory of EagerMOT files")

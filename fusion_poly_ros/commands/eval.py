@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._types import positive_int
+from ._types import add_dataset_arguments, positive_int
 
 NAME = "eval"
 HELP = "evaluate a tracking submission: the devkit's metrics (AMOTA, AMOTP, MOTA, IDS, FP, FN) by a fast engine"
@@ -11,9 +11,7 @@ HELP = "evaluate a tracking submission: the devkit's metrics (AMOTA, AMOTP, MOTA
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("results", help="nuScenes tracking submission JSON")
-    parser.add_argument("--dataroot", required=True, help="nuScenes root holding <version>/*.json")
-    parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
-    parser.add_argument("--split", default="val", help="evaluation split (default: val)")
+    add_dataset_arguments(parser, "nuScenes root holding <version>/*.json", "evaluation split")
     parser.add_argument("--out", default=None, help="output directory (default: <results stem>_eval next to it)")
     parser.add_argument("--engine", choices=("fast", "devkit"), default="fast",
                         help="fast: our vectorised implementation of the devkit's evaluation (same numbers); "

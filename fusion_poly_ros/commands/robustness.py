@@ -3,15 +3,15 @@ from __future__ import annotations
 
 import argparse
 
+from ._types import add_dataset_arguments
+
 NAME = "robustness"
 HELP = ("replay bags under sensor faults (no 2D, one camera dead, extrinsics off by 1 deg / 3 deg / 0.1 rad) and "
         "write a markdown table of AMOTA per class with the loss against nominal")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataroot", required=True, help="nuScenes root holding <version>/*.json (for the devkit)")
-    parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
-    parser.add_argument("--split", default="val", help="evaluation split (default: val)")
+    add_dataset_arguments(parser, "nuScenes root holding <version>/*.json (for the devkit)", "evaluation split")
     parser.add_argument("--bags", required=True, nargs="+", help="bags or directories of bags (from `convert`)")
     parser.add_argument("--out", required=True, help="output directory: robustness.md, robustness.json, one "
                                                      "directory per condition")

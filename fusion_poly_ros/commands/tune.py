@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._types import positive_int
+from ._types import add_dataset_arguments, positive_int
 
 NAME = "tune"
 HELP = "tune named config parameters (per class) on a split of bags with Ray Tune; objective AMOTA"
@@ -11,9 +11,7 @@ HELP = "tune named config parameters (per class) on a split of bags with Ray Tun
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bags", nargs="+", required=True, help="the tuning split's bags (or directories of bags)")
-    parser.add_argument("--dataroot", required=True, help="nuScenes root of the bags' scenes")
-    parser.add_argument("--version", default="v1.0-trainval", help="table version (default: v1.0-trainval)")
-    parser.add_argument("--split", default="val", help="split the bags' scenes form (default: val)")
+    add_dataset_arguments(parser, "nuScenes root of the bags' scenes", "split the bags' scenes form")
     parser.add_argument("--config", default=None, help="base tracker YAML (default: config/nuscenes.yaml)")
     parser.add_argument("--param", action="append", required=True, metavar="NAME[=LOW:HIGH]",
                         help="a parameter to tune, repeatable: a per-class field (sf_thre_3d, theta_fm, alpha, "

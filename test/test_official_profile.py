@@ -18,7 +18,7 @@ from scene import cameras_at
 REPO = Path(__file__).resolve().parents[1]
 # every key in which the profile departs from nuscenes.yaml (docs/official_profile.md lists each with its effect)
 PROFILE_KEYS = {("official", "fixed_dt"), ("official", "sync_covariance"), ("official", "tick_records"),
-                ("official", "raw_birth_score"), ("gaam", "integer_projection"), ("association", "camera_time_shift")}
+                ("official", "raw_birth_score"), ("official", "integer_pixels"), ("association", "camera_time_shift")}
 PED = CLASS_INDEX["pedestrian"]
 LIMIT = 0.01        # cost limit on 1 - IoU2D of the integer-projection tests
 
@@ -45,7 +45,7 @@ def test_official_profile_differs_from_the_default_only_in_its_documented_keys()
     changed = {key for key in default if official[key] != default[key]}
     assert changed == PROFILE_KEYS
     cfg = load_config(config_path("official.yaml"))
-    assert all(vars(cfg.official).values()) and cfg.gaam.integer_projection and not cfg.association.camera_time_shift
+    assert all(vars(cfg.official).values()) and not cfg.association.camera_time_shift
     assert cfg.classes.theta_fm.tolist() == default_config().classes.theta_fm.tolist()
 
 
@@ -71,7 +71,7 @@ def test_compare_counts_on_hand_made_submissions(tmp_path, capsys):
     assert json.loads((tmp_path / "c.json").read_text())["equal"] == 1
 
 
-# ------------------------------------------------------------------ integer projection beyond GAAM
+# ------------------------------------------------------------------ official.integer_pixels beyond GAAM
 
 def _far_pedestrian():
     """A pedestrian 40 m ahead, its camera boxes (exact continuous projections) and a tight fusion limit."""
@@ -84,7 +84,7 @@ def _far_pedestrian():
     return box, cams, front
 
 
-def test_integer_projection_applies_to_the_3d_2d_fusion():
+def test_integer_pixels_apply_to_the_3d_2d_fusion():
     box, cams, front = _far_pedestrian()
     params = replace(default_config().classes, fusion_thre=np.full(7, LIMIT))
     dets = Detections3D(box, None, np.array([0.8]), np.array([PED]))
@@ -95,7 +95,7 @@ def test_integer_projection_applies_to_the_3d_2d_fusion():
     assert len(truncated.pure2d[front]) == 1                       # the 2D box stays unmatched
 
 
-def test_integer_projection_applies_to_the_2d_association():
+def test_integer_pixels_apply_to_the_2d_association():
     box, cams, front = _far_pedestrian()
     args = (box, np.array([PED]), np.zeros((1, 2)), cams, tuple(c.dets for c in cams), 0.0, np.full(7, LIMIT))
     assert match_2d(*args, time_shift=False, integer=False).camera.tolist() == [front]

@@ -56,7 +56,7 @@ for i in $(seq "$ROUNDS"); do
                     md5sum "$WORK/replay_$short.json" ;;
             start)  "${RUN[@]}" "$PY" "$REPO/tools/node_start.py" 2>/dev/null | tail -1 ;;
             node)   echo; nice -n "${NICE:-0}" "$PY" -m fusion_poly_ros.cli bench --node --node-rates "$RATES" 2>&1 \
-                        | grep -v '%|' | tail -12 ;;
+                        | tr '\r' '\n' | grep -E 'LiDAR .* Hz:|max sustained|no rate' ;;
             *)      echo "unknown WHAT $WHAT" >&2; exit 2 ;;
         esac
     done

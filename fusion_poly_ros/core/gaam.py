@@ -113,8 +113,8 @@ def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras:
     integer_pixels: projections truncated to whole pixels, as the official code (official.integer_pixels)."""
     if len(mix) == 0:
         return mix
-    prob = _Problem(mix.boxes, np.asarray(box2d, dtype=np.float64), np.asarray(cam_index), cameras, settings,
-                    integer_pixels)
+    prob = _Problem(mix.boxes, np.ascontiguousarray(box2d, dtype=np.float64), np.asarray(cam_index), cameras,
+                    settings, integer_pixels)
     k, d = len(mix), len(prob.cols)
     try:
         if settings.solver == "trf":

@@ -15,7 +15,7 @@ switches:                  # the paper's ablation, Exp0..Exp7
   facm: true               # three-stage frequency-aware cascade; off = one stage over all 3D detections
   fate: true               # score-based lifecycle (sigma, alpha, beta, theta_del); off = count-based (Poly-MOT)
   gaam: true               # geometry-aware alignment of mixed 3D+2D detections
-  coverage: false          # a box no delivering camera can see is judged as LiDAR-only (*_uncovered below);
+  coverage: true           # a box no delivering camera can see is judged as LiDAR-only (*_uncovered below);
                            # off = the official rule: a missing 2D partner always counts against it
 
 timing:
@@ -52,7 +52,7 @@ baseline:                  # used when switches.fate is false: count-based lifec
   min_hit: 1
 
 camera_health:             # online extrinsic correction and exclusion per camera (core/camera_health.py)
-  enabled: false
+  enabled: true 
   window: 300              # newest (track projection, 2D box) pairs kept per camera
   min_pairs: 12            # pairs before a rotation correction is fitted
   min_score: 0.5           # pairs only from tracks updated by LiDAR at the tick, with at least this score

@@ -44,8 +44,9 @@ def test_shipped_config_loads_with_reference_numbers():
     assert p.max_age.dtype == np.int64 and p.alpha.dtype == np.float64
     assert p.motion_model == ("BICYCLE", "CTRV", "CTRV", "BICYCLE", "CTRV", "CV", "CTRV")
     assert cfg.association.center_gate == 3.0 and cfg.association.nms_gate == 5.0
-    assert cfg.switches == Switches(use_async=True, facm=True, fate=True, gaam=True, coverage=False)
+    assert cfg.switches == Switches(use_async=True, facm=True, fate=True, gaam=True, coverage=True)
     assert (cfg.gaam.max_nfev, cfg.gaam.prior_sigma_position, cfg.gaam.prior_sigma_size) == (40, 2.0, 0.2)
+    assert cfg.camera_health.enabled is True
     assert cfg.fate.camera_motion_update is False and cfg.timing.q_reference_dt == 0.5
     assert cfg.official == OfficialSettings(fixed_dt=False, sync_covariance=False, tick_records=False,
                                             raw_birth_score=False, integer_pixels=False)
@@ -109,7 +110,7 @@ def test_unreadable_and_malformed_files(tmp_path):
 def test_with_switches_returns_a_changed_copy():
     cfg = default_config()
     off = cfg.with_switches(facm=False, gaam=False)
-    assert off.switches == Switches(use_async=True, facm=False, fate=True, gaam=False, coverage=False)
+    assert off.switches == Switches(use_async=True, facm=False, fate=True, gaam=False, coverage=True)
     assert cfg.switches.facm is True and cfg.raw["switches"]["facm"] is True   # original untouched
     np.testing.assert_array_equal(off.classes.alpha, cfg.classes.alpha)
     assert off.source == cfg.source

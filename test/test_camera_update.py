@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from fusion_poly_ros.core import motion
-from fusion_poly_ros.core.camera_update import (CameraUpdateSettings, image_update, measured_bounds,
-                                                predicted_bounds)
+from fusion_poly_ros.core.camera_update import (CameraUpdateSettings, RowViews, image_update, image_update_rows,
+                                                measured_bounds, predicted_bounds)
 from fusion_poly_ros.core.types import CameraView
 
 F, CX, CY = 1000.0, 800.0, 450.0
@@ -156,3 +156,25 @@ def test_size_and_yaw_uncertainty_weaken_the_update():
     known = image_update("CV", *_cv_track(), np.array([2]), det, CAM, 0.0, _settings())
     vague = image_update("CV", *_cv_track(shape_var=1.0), np.array([2]), det, CAM, 0.0, _settings())
     assert vague.updated[0] and 0 < -vague.X[0, 1] < -known.X[0, 1]
+
+
+def test_a_batch_of_rows_in_different_cameras_equals_each_row_alone():
+    """image_update_rows: every row in its own camera and time shift, as if updated one by one."""
+    left = np.eye(4)                                      # a second camera looking along world +y
+    left[:3, :3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
+    cam_b = CameraView("CAM_B", 0.05, [[900.0, 0, 700.0], [0, 900.0, 400.0], [0, 0, 1]], left, 1400, 800)
+    X0, P0 = _cv_track()
+    X1 = X0.copy()
+    X1[0, :2] = [1.0, DEPTH]                              # in front of cam_b
+    X, P = np.vstack([X0, X1]), np.vstack([P0, P0])
+    X[:, 6:8] = [0.5, -0.3]
+    det = np.vstack([_exact_bounds() + [8.0, 1.0, 8.0, 1.0],
+                     predicted_bounds("CV", X1, cam_b, 0.03)[0] + [-6.0, 2.0, -6.0, 2.0]])
+    views = RowViews.stack((CAM, cam_b), np.array([0, 1]), np.array([0.0, 0.03]))
+    both = image_update_rows("CV", X, P, np.array([2, 2]), det, views, _settings())
+    one = image_update("CV", X[:1], P[:1], np.array([2]), det[:1], CAM, 0.0, _settings())
+    two = image_update("CV", X[1:], P[1:], np.array([2]), det[1:], cam_b, 0.03, _settings())
+    assert both.updated.all()
+    np.testing.assert_allclose(both.X, np.vstack([one.X, two.X]), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(both.P, np.vstack([one.P, two.P]), rtol=1e-12, atol=1e-12)
+    assert not np.allclose(both.X, X)

@@ -17,6 +17,7 @@ are gated out.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.stats import chi2
@@ -49,6 +50,38 @@ class CameraUpdateSettings:
     border_margin: float = 1.0      # px: a bound this close to the image border is not measured
 
 
+@dataclass(frozen=True)
+class RowViews:
+    """Per track row, the camera it is updated from: intrinsics, world -> camera, image size, and dt = the
+    camera's stamp - the stamp of the states (one tick's matches in many cameras are updated in one batch)."""
+
+    K: np.ndarray                   # (n, 3, 3)
+    world_to_cam: np.ndarray        # (n, 4, 4)
+    size: np.ndarray                # (n, 2) width, height in px
+    dt: np.ndarray                  # (n,) s
+
+    @classmethod
+    def of(cls, cam: CameraView, n: int, dt: float) -> "RowViews":
+        """n rows all seen by `cam`."""
+        return cls(np.broadcast_to(np.asarray(cam.K, dtype=np.float64), (n, 3, 3)),
+                   np.broadcast_to(np.asarray(cam.world_to_cam, dtype=np.float64), (n, 4, 4)),
+                   np.broadcast_to(np.array([cam.width, cam.height], dtype=np.float64), (n, 2)), np.full(n, dt))
+
+    @classmethod
+    def stack(cls, cameras: tuple[CameraView, ...], index: np.ndarray, dt: np.ndarray) -> "RowViews":
+        """Row i seen by cameras[index[i]], dt[i] after the states."""
+        K = np.array([np.asarray(c.K, dtype=np.float64) for c in cameras]).reshape(-1, 3, 3)
+        T = np.array([np.asarray(c.world_to_cam, dtype=np.float64) for c in cameras]).reshape(-1, 4, 4)
+        size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64).reshape(-1, 2)
+        return cls(K[index], T[index], size[index], np.asarray(dt, dtype=np.float64))
+
+
+@lru_cache(maxsize=8)
+def _gate_table(probability: float) -> np.ndarray:
+    """Chi-square quantiles for 0..4 measured bounds (0 is never used: such rows are unmeasured)."""
+    return np.r_[np.inf, chi2.ppf(probability, np.arange(1, 5))]
+
+
 @dataclass
 class UpdateResult:
     X: np.ndarray                   # (n, d) posterior states (rows not updated are unchanged)
@@ -60,29 +93,41 @@ class UpdateResult:
 
 def predicted_bounds(model: str, X: np.ndarray, cam: CameraView, dt: float) -> tuple[np.ndarray, np.ndarray,
                                                                                      np.ndarray]:
-    """Image bounds (n, 4) of the tracks' boxes at the camera's stamp (dt = t_cam - t_state after it), which of
-    them are measurable (n, 4: valid, and attained at a box corner inside the image rather than at a crossing
-    of the border), and their Jacobians d bounds / d state (n, 4, d): position and velocity from GAAM's
-    clipped-bounds derivative, size and yaw (for the innovation covariance only) from the bound's corner."""
+    """`predicted_bounds_rows` for n tracks all seen by `cam`, dt after the states."""
+    return predicted_bounds_rows(model, X, RowViews.of(cam, len(X), dt))
+
+
+def predicted_bounds_rows(model: str, X: np.ndarray, views: RowViews) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Image bounds (n, 4) of the tracks' boxes at their cameras' stamps (row i in views row i, views.dt after
+    the state), which of them are measurable (n, 4: valid, and attained at a box corner inside the image rather
+    than at a crossing of the border), and their Jacobians d bounds / d state (n, 4, d): position and velocity
+    from GAAM's clipped-bounds derivative, size and yaw (for the innovation covariance only) from the bound's
+    corner."""
     n, d = X.shape
     boxes, vel = motion.to_output(model, X)
     centre = boxes[:, :3].copy()
-    centre[:, :2] += vel * dt
-    K, T = cam.K, cam.world_to_cam
-    if n == 0 or not np.all(K[2] == [0.0, 0.0, 1.0]):
-        return np.full((n, 4), -1.0), np.zeros((n, 4), dtype=bool), np.zeros((n, 4, d))
-    KR = np.broadcast_to(K @ T[:3, :3], (n, 3, 3))
+    centre[:, :2] += vel * views.dt[:, None]
+    K, T = views.K, views.world_to_cam
+    pinhole = np.all(K[:, 2] == [0.0, 0.0, 1.0], axis=1)
+    if n == 0 or not pinhole.all():
+        box, ok, H = np.full((n, 4), -1.0), np.zeros((n, 4), dtype=bool), np.zeros((n, 4, d))
+        if n == 0 or not pinhole.any():
+            return box, ok, H
+        sub = RowViews(K[pinhole], T[pinhole], views.size[pinhole], views.dt[pinhole])
+        box[pinhole], ok[pinhole], H[pinhole] = predicted_bounds_rows(model, X[pinhole], sub)
+        return box, ok, H
+    KR = K @ T[:, :3, :3]                                                        # (n, 3, 3)
     local = corners(boxes) - boxes[:, None, :3]                                  # (n, 8, 3)
-    pix = (KR[0] @ centre.T + (K @ T[:3, 3])[:, None]).T[:, :, None] + KR @ np.swapaxes(local, 1, 2)
-    size = np.broadcast_to(np.array([cam.width, cam.height], dtype=np.float64), (n, 2))
+    offset = np.einsum("nij,nj->ni", KR, centre) + np.einsum("nij,nj->ni", K, T[:, :3, 3])
+    pix = offset[:, :, None] + KR @ np.swapaxes(local, 1, 2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        box, valid, dcentre = clipped_bounds(pix, KR, size, np.ones(n, dtype=bool))
+        box, valid, dcentre = clipped_bounds(pix, KR, views.size, np.ones(n, dtype=bool))
         uv = pix[:, :2] / pix[:, 2:3]
     at = np.concatenate([uv.argmin(axis=2), uv.argmax(axis=2)], axis=1)          # (n, 4) extreme corners
     corner_value = uv[np.arange(n)[:, None], _COORD, at]
     ok = valid[:, None] & (np.abs(box - corner_value) <= 1e-6 * (1.0 + np.abs(box)))
     ok &= np.isfinite(box) & np.isfinite(dcentre).all(axis=2)
-    H = np.where(ok[..., None], dcentre, 0.0) @ _centre_jacobian(model, X, dt)
+    H = np.where(ok[..., None], dcentre, 0.0) @ _centre_jacobian(model, X, views.dt)
     moves = _corner_moves(boxes, local)                                          # (n, 8, 3, 4): w, l, h, yaw
     shape = np.einsum("nbk,nbkp->nbp", np.where(ok[..., None], dcentre, 0.0), moves[np.arange(n)[:, None], at])
     H[:, :, [3, 4, 5, motion.YAW_INDEX[model]]] += shape
@@ -103,8 +148,8 @@ def _corner_moves(boxes: np.ndarray, local: np.ndarray) -> np.ndarray:
     return out
 
 
-def _centre_jacobian(model: str, X: np.ndarray, dt: float) -> np.ndarray:
-    """d (box centre at the camera stamp) / d state, (n, 3, d)."""
+def _centre_jacobian(model: str, X: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """d (box centre at the camera stamp) / d state, (n, 3, d); dt (n,)."""
     n, d = X.shape
     J = np.zeros((n, 3, d))
     J[:, [0, 1, 2], [0, 1, 2]] = 1.0
@@ -125,9 +170,11 @@ def bound_noise(det: np.ndarray, label: np.ndarray, settings: CameraUpdateSettin
     return std * std
 
 
-def measured_bounds(pred: np.ndarray, det: np.ndarray, cam: CameraView, margin: float) -> np.ndarray:
-    """(n, 4) bool: bounds that lie off the image border both in the prediction and in the detection."""
-    limit = np.array([cam.width, cam.height, cam.width, cam.height], dtype=np.float64)[None]
+def measured_bounds(pred: np.ndarray, det: np.ndarray, cam: CameraView | np.ndarray, margin: float) -> np.ndarray:
+    """(n, 4) bool: bounds that lie off the image border both in the prediction and in the detection; `cam` is
+    the camera or the (n, 2) image sizes of the rows."""
+    size = np.array([[cam.width, cam.height]], dtype=np.float64) if isinstance(cam, CameraView) else cam
+    limit = np.concatenate([size, size], axis=1)
     off = lambda b: (b > margin) & (b < limit - margin)               # noqa: E731
     return off(pred) & off(det)
 
@@ -136,9 +183,15 @@ def image_update(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, de
                  dt: float, settings: CameraUpdateSettings) -> UpdateResult:
     """One gated image-plane update of n tracks of one motion model, each by its matched box `det` (n, 4) in
     camera `cam`; dt = cam.stamp - the stamp of the states."""
+    return image_update_rows(model, X, P, label, det, RowViews.of(cam, len(X), dt), settings)
+
+
+def image_update_rows(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, det: np.ndarray,
+                      views: RowViews, settings: CameraUpdateSettings) -> UpdateResult:
+    """`image_update` with each row in its own camera (views row i), all rows in one batch."""
     n, d = X.shape
-    pred, measurable, H = predicted_bounds(model, X, cam, dt)
-    use = measured_bounds(pred, det, cam, settings.border_margin) & measurable
+    pred, measurable, H = predicted_bounds_rows(model, X, views)
+    use = measured_bounds(pred, det, views.size, settings.border_margin) & measurable
     count = use.sum(axis=1)
     unmeasured = count == 0
     y = np.where(use, det - pred, 0.0)
@@ -149,8 +202,7 @@ def image_update(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, de
     S[:, np.arange(4), np.arange(4)] += R
     Sinv_y = np.linalg.solve(S, y[..., None])[..., 0]
     dist2 = np.einsum("ni,ni->n", y, Sinv_y)
-    gate = chi2.ppf(settings.gate_probability, np.maximum(count, 1))
-    ok = ~unmeasured & (dist2 <= gate)
+    ok = ~unmeasured & (dist2 <= _gate_table(settings.gate_probability)[count])
     K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)           # P H^T S^-1 (S symmetric)
     frozen = np.setdiff1d(np.arange(d), FREE_COLUMNS[model])
     K[:, frozen] = 0.0

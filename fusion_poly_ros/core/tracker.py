@@ -10,7 +10,7 @@ import numpy as np
 from . import kernels, motion
 from .config import TrackerConfig
 from .facm import CameraMatches, match_2d, match_3d
-from .camera_update import CameraUpdateSettings, image_update
+from .camera_update import CameraUpdateSettings, RowViews, image_update_rows
 from .fate import Lifecycle
 from .gaam import refine
 from .kalman import kf_predict_cov, kf_update
@@ -287,27 +287,41 @@ class FusionPolyTracker:
 
     def _camera_motion_update(self, tick: Tick, rows, m: CameraMatches, local, cameras, dets2d) -> None:
         """Async: every matched camera's 2D box updates position and velocity in the image plane, R = gamma C
-        (camera_update.py), one camera after the other, if fate.camera_motion_update is on (else the matched
-        tracks are counted as skipped)."""
+        (camera_update.py), if fate.camera_motion_update is on (else the matched tracks are counted as skipped).
+        A track seen by several cameras takes them one after the other, in camera order; each round (every
+        track's k-th camera) is one batch per motion model."""
         if not self.cfg.fate.camera_motion_update:
             self.stats["camera_motion_updates_skipped"] += len(rows)
             return
+        track = rows[np.searchsorted(local, m.track)]
+        order = np.lexsort((m.camera, track))
+        track, camera, det_index = track[order], m.camera[order], m.det[order]
+        first = np.r_[True, track[1:] != track[:-1]]
+        start = np.maximum.accumulate(np.where(first, np.arange(len(track)), 0))
+        rounds = np.arange(len(track)) - start                                   # k-th camera of its track
         shift = self.cfg.association.camera_time_shift
+        stamps = np.array([c.stamp - tick.stamp if shift else 0.0 for c in cameras])
+        det = np.zeros((len(track), 4))
+        for c in np.unique(camera):
+            pick = camera == c
+            det[pick] = dets2d[c].boxes[det_index[pick]]
+        for k in range(int(rounds.max()) + 1 if len(rounds) else 0):
+            pick = np.flatnonzero(rounds == k)
+            self._image_update(track[pick], RowViews.stack(cameras, camera[pick], stamps[camera[pick]]), det[pick])
+
+    def _image_update(self, rows: np.ndarray, views: RowViews, det: np.ndarray) -> None:
+        """One batch of image-plane updates: tracks `rows` (distinct) by boxes `det` in their `views`."""
         tr = self.tracks
-        for c in np.unique(m.camera):
-            pick = np.flatnonzero(m.camera == c)
-            r = rows[np.searchsorted(local, m.track[pick])]
-            det = dets2d[c].boxes[m.det[pick]]
-            dt = cameras[c].stamp - tick.stamp if shift else 0.0
-            for model, sel in self._model_groups(r):
-                rr, d = r[sel], motion.STATE_DIM[model]
-                res = image_update(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel], cameras[c], dt,
-                                   self._camera_noise)
-                tr.X[rr, :d] = res.X
-                tr.P[np.ix_(rr, range(d), range(d))] = res.P
-                self.stats["camera_motion_updates"] += int(res.updated.sum())
-                self.stats["camera_motion_gated"] += int(res.gated.sum())
-                self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())
+        for model, sel in self._model_groups(rows):
+            rr, d = rows[sel], motion.STATE_DIM[model]
+            sub = RowViews(views.K[sel], views.world_to_cam[sel], views.size[sel], views.dt[sel])
+            res = image_update_rows(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel], sub,
+                                    self._camera_noise)
+            tr.X[rr, :d] = res.X
+            tr.P[np.ix_(rr, range(d), range(d))] = res.P
+            self.stats["camera_motion_updates"] += int(res.updated.sum())
+            self.stats["camera_motion_gated"] += int(res.gated.sum())
+            self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())
 
     def _record_hit(self, rows: np.ndarray, kind: UpdateKind) -> None:
         tr = self.tracks

@@ -45,6 +45,8 @@ fate:
   gamma: 1.0               # gamma in R = gamma C of that update (the official 1e12, "a huge constant", makes it a no-op)
   camera_pixel_std: 1.5    # C: per-bound std = camera_pixel_std + camera_rel_std[class] * box extent, in px
   camera_gate_probability: 0.99  # chi-square gate of the image-plane update (Mahalanobis distance of the bounds)
+  camera_match_limit: 0.7  # the update's own 2D matches at async ticks: cost limit on 1 - IoU2D (every class);
+                           # the async score matches (theta_async, as tight as IoU >= 0.9) would starve it
   punish_num: 1            # report predicted boxes for at most this many missed sync ticks
 
 baseline:                  # used when switches.fate is false: count-based lifecycle as in Poly-MOT

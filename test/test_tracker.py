@@ -109,6 +109,25 @@ def test_camera_motion_update_is_a_switch_off_in_the_shipped_config():
     assert 0.01 < moved[1, 1] < 0.3 and np.abs(moved[[0, 2]]).max() < 1e-6
 
 
+def test_camera_motion_update_takes_its_own_matches_beyond_the_async_score_gate():
+    """The car's images see it 0.5 m to the side: IoU about 0.7, outside the car's theta_async (0.1, IoU >= 0.9),
+    so no async score match; the update's own match (1 - IoU <= camera_match_limit) still moves it."""
+    ticks = _scene(with_async=True)
+    seen = _truth(0.25)
+    seen[0, 1] += 0.5
+    ticks[1] = async_tick(0.25, seen, LABELS)
+    raw = default_config().raw
+    raw["fate"].update(camera_motion_update=True, gamma=1.0)
+    moved = {}
+    for limit in (0.7, 0.1):
+        raw["fate"]["camera_match_limit"] = limit
+        trk = FusionPolyTracker(from_dict(raw))
+        out = [trk.step(t) for t in ticks[:2]]
+        assert _kinds(out[1])[0] == UpdateKind.PREDICTED                   # no async score match of the car
+        moved[limit] = out[1].boxes[0, 1] - _truth(0.25)[0, 1]
+    assert 0.05 < moved[0.7] < 0.5 and abs(moved[0.1]) < 0.02
+
+
 # ------------------------------------------------------------------ determinism and reset
 
 def test_two_runs_are_identical_and_reset_starts_over_with_fresh_ids():

@@ -13,7 +13,6 @@ only until the next one.
 
 usage: python tools/prior_oracle.py BAGS --dataroot D --out DIR [--config C] [--set section.key=value ...]
                                     [--oracle none|position|position_velocity|async_position_velocity|async_bearing]
-                                    [--update-limit L]
 DIR gets results.json (a tracking submission for `fusion-poly eval`) and errors.json (prior, posterior and
 detection centre errors per class at keyframes: median, p90, share above 1 m, count; the prior's also split
 into its parts along and across the line of sight from the camera rig).
@@ -34,7 +33,6 @@ import fusion_poly_ros.pipeline as pipeline
 from fusion_poly_ros.bags.replay import replay_bags
 from fusion_poly_ros.core import motion
 from fusion_poly_ros.core.config import from_dict
-from fusion_poly_ros.core.facm import match_2d
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CLASSES, UpdateKind
 from fusion_poly_ros.nuscenes.tables import load_tables
@@ -87,7 +85,6 @@ class Probe(FusionPolyTracker):
 
     TRUTH: Truth
     ORACLE = "none"
-    UPDATE_LIMIT: float | None = None
     ERRORS: dict = defaultdict(list)
 
     def reset(self) -> None:
@@ -149,20 +146,6 @@ class Probe(FusionPolyTracker):
         r, c = match(d.boxes[:, :2], d.label, gt.boxes[:, :2], gt.label)
         self._error("detection", d.boxes[r, :2], gt.boxes[c, :2], d.label[r])
         return out
-
-    def _camera_motion_update(self, tick, rows, m, local, cameras, dets2d) -> None:
-        """With UPDATE_LIMIT, the image-plane update takes its own matches, under that cost limit on 1 - IoU2D
-        for every class, instead of the async score matches (theta_async)."""
-        if self.UPDATE_LIMIT is None:
-            return super()._camera_motion_update(tick, rows, m, local, cameras, dets2d)
-        n = len(self.tracks)
-        boxes, vel = self._track_output(np.arange(n))
-        wide = match_2d(boxes, self.tracks.label, vel, cameras, dets2d, tick.stamp,
-                        np.full(len(CLASSES), self.UPDATE_LIMIT), self.cfg.association.camera_time_shift,
-                        self.cfg.official.integer_pixels)
-        if len(wide.track):
-            local = np.unique(wide.track)
-            super()._camera_motion_update(tick, local, wide, local, cameras, dets2d)
 
     def _async_matches(self) -> None:
         """Prior errors at an async tick of the object-following tracks that a 2D box matched, and of the rest."""
@@ -237,12 +220,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config")
     ap.add_argument("--set", action="append", default=[], help="section.key=value (YAML value)")
     ap.add_argument("--oracle", choices=ORACLES, default="none")
-    ap.add_argument("--update-limit", type=float, help="own 2D matches of the camera motion update: cost limit on "
-                    "1 - IoU2D for every class (default: the async matches, theta_async)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    Probe.TRUTH, Probe.ORACLE, Probe.UPDATE_LIMIT = Truth(a.dataroot), a.oracle, a.update_limit
+    Probe.TRUTH, Probe.ORACLE = Truth(a.dataroot), a.oracle
     pipeline.FusionPolyTracker = Probe
     replay = replay_bags([a.bags], config_with(a.config, a.set), out=out / "results.json", jobs=1)
     report = summary(Probe.ERRORS)

@@ -127,6 +127,7 @@ class Fate:
     gamma: float = _number(1, 1e15)
     camera_pixel_std: float = _number(0, 1000, above=True)       # px
     camera_gate_probability: float = _number(0, 1, above=True)
+    camera_match_limit: float = _number(0, 1)                    # on 1 - IoU2D, the update's own async matches
     punish_num: int = _count(0, 1000)
 
 

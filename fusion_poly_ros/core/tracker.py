@@ -9,7 +9,7 @@ import numpy as np
 
 from . import kernels, motion
 from .config import TrackerConfig
-from .facm import CameraMatches, match_2d, match_3d
+from .facm import match_2d, match_3d
 from .camera_update import CameraUpdateSettings, RowViews, image_update_rows
 from .fate import Lifecycle
 from .gaam import refine
@@ -238,8 +238,11 @@ class FusionPolyTracker:
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches.facm:
             n = len(self.tracks)
-            self._timed("async", self._stage_2d, tick, cameras, tuple(c.dets for c in cameras),
-                        self._track_output(np.arange(n)), np.ones(n, dtype=bool), self.params.theta_async, False)
+            dets2d, prior = tuple(c.dets for c in cameras), self._track_output(np.arange(n))
+            self._timed("async", self._stage_2d, tick, cameras, dets2d, prior, np.ones(n, dtype=bool),
+                        self.params.theta_async, False)
+            if self.cfg.fate.camera_motion_update and n:
+                self._timed("camera_update", self._camera_motion_update, tick, cameras, dets2d, prior)
 
     def _stage_3d(self, dets: Detections3D, prior_boxes: np.ndarray, free: np.ndarray, limit: np.ndarray,
                   facm: bool):
@@ -266,8 +269,8 @@ class FusionPolyTracker:
         tr = self.tracks
         tr.score[rows] = self.life.observe_2d(tr.score[rows], s2d, tr.label[rows], sync, self._e)
         self._record_hit(rows, UpdateKind.CAMERA_SYNC if sync else UpdateKind.CAMERA_ASYNC)
-        if not sync:
-            self._camera_motion_update(tick, rows, m, local, cameras, dets2d)
+        if not sync and not self.cfg.fate.camera_motion_update:
+            self.stats["camera_motion_updates_skipped"] += len(rows)
 
     # ----------------------------------------------------------------- updates
     def _update_3d(self, rows: np.ndarray, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
@@ -285,15 +288,18 @@ class FusionPolyTracker:
         tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows], tr.covered[rows])
         self._record_hit(rows, kind)
 
-    def _camera_motion_update(self, tick: Tick, rows, m: CameraMatches, local, cameras, dets2d) -> None:
-        """Async: every matched camera's 2D box updates position and velocity in the image plane, R = gamma C
-        (camera_update.py), if fate.camera_motion_update is on (else the matched tracks are counted as skipped).
-        A track seen by several cameras takes them one after the other, in camera order; each round (every
-        track's k-th camera) is one batch per motion model."""
-        if not self.cfg.fate.camera_motion_update:
-            self.stats["camera_motion_updates_skipped"] += len(rows)
+    def _camera_motion_update(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray]) -> None:
+        """Async, with fate.camera_motion_update: the tracks' own 2D matches (every class under the cost limit
+        fate.camera_match_limit on 1 - IoU2D, not the async score matches under theta_async) update position
+        and velocity in the image plane, R = gamma C (camera_update.py). A track seen by several cameras takes
+        them one after the other, in camera order; each round (every track's k-th camera) is one batch per
+        motion model."""
+        limit = np.full(len(CLASSES), self.cfg.fate.camera_match_limit)
+        m = match_2d(prior[0], self.tracks.label, prior[1], cameras, dets2d, tick.stamp, limit,
+                     self.cfg.association.camera_time_shift, self.cfg.official.integer_pixels)
+        if not len(m.track):
             return
-        track = rows[np.searchsorted(local, m.track)]
+        track = m.track
         order = np.lexsort((m.camera, track))
         track, camera, det_index = track[order], m.camera[order], m.det[order]
         first = np.r_[True, track[1:] != track[:-1]]

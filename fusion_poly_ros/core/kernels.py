@@ -1,11 +1,14 @@
-"""Compiled per-box kernels (numba, compiled once and cached on disk) for GAAM's inner loop.
+"""Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's inner loop, the projection's cull
+and hull-image clip, the class-gated image IoU cost of the 2D matchings and the LAP matrix of `assign`.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
-that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead. These kernels loop over
-the boxes instead and do the same IEEE operations in the same order as the numpy expressions they replaced
-(no fast-math, so no fused multiply-adds): the results are bit-identical. Matrix products stay in numpy (BLAS
-sums in its own order). numba caches the machine code in `__pycache__` beside this file (or, if that is not
-writable, in its user-wide cache directory), so only the first run on a machine compiles (a few seconds).
+that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
+projection likewise run a few dozen calls per camera on ~40-300 rows). These kernels loop over the boxes
+instead and do the same IEEE operations in the same order as the numpy expressions they replaced (no fast-math,
+so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
+products stay in numpy (BLAS sums in its own order). numba caches the machine code in `__pycache__` beside this
+file (or, if that is not writable, in its user-wide cache directory), so only the first run on a machine compiles
+(tens of seconds of CPU; `make venv` does it once).
 """
 from __future__ import annotations
 
@@ -253,4 +256,96 @@ def warm_up() -> None:
     clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
     iou_gradient_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1), np.ones(1, dtype=np.bool_))
     clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
+    image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                      np.zeros(1, dtype=np.int64))
+    may_meet_kernel(np.ones((1, 3, 3)), np.ones((1, 3, 1)), np.ones((1, 1)), np.ones((1, 1)), np.ones((1, 1, 7)))
+    eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
+    dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
+                 np.ones(1))
     _warm = True
+
+
+@njit(cache=True)
+def image_cost_kernel(a, b, valid_a, label_a, label_b):
+    """Class-gated 1 - IoU (N, M) of image boxes a (N, 4) against b (M, 4), as assignment.gated_cost of
+    geometry.iou_2d: IoU 0 for zero-area unions and for rows that are not `valid_a`, +inf across classes."""
+    n, m = a.shape[0], b.shape[0]
+    cost = np.empty((n, m))
+    for i in range(n):
+        area_a = (a[i, 2] - a[i, 0]) * (a[i, 3] - a[i, 1])
+        for j in range(m):
+            if label_a[i] != label_b[j]:
+                cost[i, j] = np.inf
+                continue
+            iou = 0.0
+            if valid_a[i]:
+                iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
+                ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
+                inter = iw * ih
+                union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
+                iou = inter / union if union > 0 else 0.0
+            cost[i, j] = 1.0 - iou
+    return cost
+
+
+@njit(cache=True)
+def eligible_pairs(cost, row_limit, col_limit):
+    """`assignment.assign`'s eligible pairs (N, M): finite cost at most min(row limit, column limit) (a NaN limit
+    or cost is never eligible), and their count."""
+    n, m = cost.shape
+    eligible = np.zeros((n, m), dtype=np.bool_)
+    count = 0
+    for i in range(n):
+        for j in range(m):
+            c = cost[i, j]
+            if c != c or c == np.inf or c == -np.inf:
+                continue
+            if c <= _nan_min(row_limit[i], col_limit[j]):
+                eligible[i, j] = True
+                count += 1
+    return eligible, count
+
+
+@njit(cache=True)
+def dense_square(cost, eligible, rows, cols, row_limit, col_limit):
+    """The (R+C)-square LAP matrix of the eligible rows and columns: cost[rows][:, cols] where eligible (+inf
+    elsewhere) top-left, row r's dummy at row_limit / 2 on (r, C + r), column c's at col_limit / 2 on (R + c, c),
+    +inf on the other real-to-dummy pairs, zeros between dummies."""
+    nr, nc = len(rows), len(cols)
+    big = np.zeros((nr + nc, nr + nc))
+    for a in range(nr):
+        for b in range(nc):
+            big[a, b] = cost[rows[a], cols[b]] if eligible[rows[a], cols[b]] else np.inf
+        for b in range(nr):
+            big[a, nc + b] = row_limit[rows[a]] / 2 if a == b else np.inf
+    for a in range(nc):
+        for b in range(nc):
+            big[nr + a, b] = col_limit[cols[a]] / 2 if a == b else np.inf
+    return big
+
+
+@njit(cache=True)
+def may_meet_kernel(normals, centre, cos, sin, b):
+    """`projection._may_meet_image`'s test, (C, N): False where box n certainly misses camera c. normals (C, 3, 3)
+    of the depth and side planes, the box centres' plane values centre (C, 3, N), cos / sin of the yaws and the
+    boxes b, each (C or 1, N, ...). A box's extent along normal k is half |n . l-axis| l + |n . w-axis| w +
+    |n_z| h; the test is centre -/+ extent against a margin of 1e-9 (|centre| + extent) + 1e-9."""
+    C, N = centre.shape[0], centre.shape[2]
+    out = np.empty((C, N), dtype=np.bool_)
+    for c in range(C):
+        g = c if b.shape[0] > 1 else 0
+        for n in range(N):
+            co, si = cos[g, n], sin[g, n]
+            keep = True
+            for k in range(3):
+                nx, ny, nz = normals[c, k, 0], normals[c, k, 1], normals[c, k, 2]
+                extent = 0.5 * (abs(nx * co + ny * si) * b[g, n, 4] + abs(ny * co - nx * si) * b[g, n, 3]
+                                + abs(nz) * b[g, n, 5])
+                ctr = centre[c, k, n]
+                margin = 1e-9 * (abs(ctr) + extent) + 1e-9
+                if k == 0:
+                    keep &= not (ctr - extent < -margin)          # no corner behind the camera
+                else:
+                    keep &= not (ctr + extent < -margin)          # not every corner past this side
+            out[c, n] = keep
+    return out

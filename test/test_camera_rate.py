@@ -127,6 +127,7 @@ def test_official_tick_records(official):
     with official.tick_records it counts as a whole one, as every official mid frame does."""
     raw = copy.deepcopy(default_config().raw)
     raw["official"]["tick_records"] = official
+    raw["switches"]["coverage"] = False        # the official rule: an async tick decays even an unseen track
     trk = FusionPolyTracker(from_dict(raw))
     car = np.array([[10.0, -3.0, 0.8, 1.95, 4.6, 1.7, 0.0]])
     trk.step(sync_tick(0.0, car, np.array([CAR]), cams=False))

@@ -36,9 +36,8 @@ def finish_3d(boxes: np.ndarray, vel: np.ndarray, score: np.ndarray, labels: np.
     """Drop invalid 3D rows (`extra_drops` first, then the core's reasons; core label -1 = unknown class)."""
     checks = {**(extra_drops or {}), **invalid_rows_3d(boxes, vel, score, labels)}
     keep, dropped = drop_rows(len(boxes), checks)
-    dets = Detections3D(boxes, vel, score, labels) if not dropped else \
-        Detections3D(boxes[keep], vel[keep], score[keep], labels[keep])
-    return Decoded3D(dets, stamp, frame_id, dropped, len(boxes))
+    dets = Detections3D(boxes, vel, score, labels)
+    return Decoded3D(dets.subset(keep) if dropped else dets, stamp, frame_id, dropped, len(boxes))
 
 
 def finish_2d(boxes: np.ndarray, score: np.ndarray, labels: np.ndarray, stamp: float, frame_id: str,
@@ -46,6 +45,5 @@ def finish_2d(boxes: np.ndarray, score: np.ndarray, labels: np.ndarray, stamp: f
     """Drop invalid 2D rows (`extra_drops` first, then the core's reasons; core label -1 = unknown class)."""
     checks = {**(extra_drops or {}), **invalid_rows_2d(boxes, score, labels)}
     keep, dropped = drop_rows(len(boxes), checks)
-    if not dropped:
-        return Decoded2D(Detections2D(boxes, score, labels), stamp, frame_id, dropped, len(boxes))
-    return Decoded2D(Detections2D(boxes[keep], score[keep], labels[keep]), stamp, frame_id, dropped, len(boxes))
+    dets = Detections2D(boxes, score, labels)
+    return Decoded2D(dets.subset(keep) if dropped else dets, stamp, frame_id, dropped, len(boxes))

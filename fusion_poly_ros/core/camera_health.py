@@ -156,9 +156,7 @@ def _held_out_gain(st: CameraHealthState, train: np.ndarray, start: np.ndarray, 
         return False
     R = fit_rotation(st.u[train], st.v[train], st.noise[train] * s.fit_sigma, start)
     u, v, noise = st.u[test], st.v[test], st.noise[test]
-    held = np.median(np.linalg.norm(u @ R.T - v, axis=1) / noise)
-    stated = np.median(np.linalg.norm(u - v, axis=1) / noise)
-    return bool(held <= (1.0 - s.fit_margin) * stated)
+    return bool(_median_residual(R, u, v, noise) <= (1.0 - s.fit_margin) * _median_residual(np.eye(3), u, v, noise))
 
 
 def _median_px(R: np.ndarray, st: CameraHealthState) -> float:
@@ -167,7 +165,12 @@ def _median_px(R: np.ndarray, st: CameraHealthState) -> float:
 
 def _median_sigma(R: np.ndarray, st: CameraHealthState) -> float:
     """Median residual of the kept pairs in units of their expected noise."""
-    return float(np.median(np.linalg.norm(st.u @ R.T - st.v, axis=1) / st.noise))
+    return _median_residual(R, st.u, st.v, st.noise)
+
+
+def _median_residual(R: np.ndarray, u: np.ndarray, v: np.ndarray, noise: np.ndarray) -> float:
+    """Median of |R u - v| / noise over pairs."""
+    return float(np.median(np.linalg.norm(u @ R.T - v, axis=1) / noise))
 
 
 def rotation_angle(R: np.ndarray) -> float:

@@ -68,7 +68,8 @@ camera_health:             # online extrinsic correction and exclusion per camer
   exclude_sigma: 3.0       # median normalised residual (applied correction, 5 pairs of 2 tracks or more) above
                            # which the camera is left out (its area uncovered)
   min_match_rate: 0.2      # ... or when it matches fewer than this share of the tracks it should see
-  rate_ticks: 10           # sync ticks over which that share is taken (once it should have seen 6 tracks)
+  rate_ticks: 10           # observations over which that share is taken (once it should have seen 6 tracks)
+  interval: 0.4            # s between two observations of a camera (every 2 Hz keyframe; a 20 Hz LiDAR is spread)
   min_correction_deg: 0.15 # smaller fitted corrections are not applied (state ok)
   max_correction_deg: 20.0 # larger ones are not trusted
 

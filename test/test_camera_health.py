@@ -148,3 +148,30 @@ def test_a_rotation_error_seen_by_few_tracks_is_not_fitted_but_excluded():
     health = CameraHealth(SETTINGS)
     states = _run(health, _stream(np.radians([0.0, 3.0, 0.0]), 20, seed=10, near=20.0, far=40.0, cars=3))
     assert states[-1] == EXCLUDED and health.cameras["CAM_FRONT"].correction_deg == 0.0
+
+
+def _observed_per_tick(rate_hz, ticks):
+    """Six cameras seeing five cars; per sync tick at `rate_hz`, the cameras observed at that tick."""
+    cam, w2c = _front()
+    boxes = _cars(np.random.default_rng(11), 5, 10.0, 40.0)
+    health, names, out = CameraHealth(SETTINGS), [f"CAM_{k}" for k in range(6)], []
+    for k in range(ticks):
+        t = k / rate_hz
+        views = tuple(CameraView(n, t, cam["K"], w2c, cam["width"], cam["height"], Detections2D.empty())
+                      for n in names)
+        health.observe(views, boxes, np.full(5, CAR), np.zeros((5, 2)), t, np.arange(5))
+        out.append([n for n in names if health.cameras.get(n) and health.cameras[n].observed == t])
+    return out
+
+
+def test_every_camera_is_observed_at_every_2_hz_keyframe():
+    assert all(len(seen) == 6 for seen in _observed_per_tick(2.0, 6))
+
+
+def test_a_20_hz_lidar_spreads_the_cameras_one_per_tick_each_every_interval():
+    per_tick = _observed_per_tick(20.0, 60)
+    assert len(per_tick[0]) == 6 and max(len(s) for s in per_tick[1:]) == 1
+    stamps = {n: [k / 20.0 for k, seen in enumerate(per_tick) if n in seen] for n in per_tick[0]}
+    for n, t in stamps.items():
+        gaps = np.diff(t)
+        assert gaps.min() >= SETTINGS.interval - 1e-9 and gaps[1:].max() <= SETTINGS.interval + 1e-9, (n, gaps)

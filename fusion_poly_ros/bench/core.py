@@ -29,7 +29,8 @@ from . import env as bench_env
 from .scenes import SCENARIOS, Scene
 
 # tracker.timings keys; "fusion" is the 3D-to-2D projection plus the fusion matching.
-STAGES = ("fusion", "nms", "gaam", "stage1", "stage2", "stage3", "update", "async", "predict", "lifecycle")
+STAGES = ("fusion", "nms", "gaam", "stage1", "stage2", "stage3", "update", "async", "camera_update", "predict",
+          "health", "lifecycle")
 RSS_EVERY = 500
 
 

@@ -50,6 +50,7 @@ class CameraHealthState:
     reprojection_px: float = float("nan")   # median residual of the kept pairs with the applied correction
     seen: list = field(default_factory=list)  # (expected, matched) tracks of the last sync ticks
     votes: list = field(default_factory=list)  # coarse offset votes (K, 2) of the last sync ticks, same candidate
+    observed: float = -np.inf                 # sync stamp of the last observation
 
     @property
     def match_rate(self) -> float:
@@ -69,6 +70,7 @@ class CameraHealth:
         self.cameras: dict[str, CameraHealthState] = {}
         self.changes: deque[tuple[str, str, str]] = deque(maxlen=64)   # (camera, old, new state) for the caller
         self.transitions: Counter = Counter()                          # (camera, new state) -> count
+        self._last_stamp: float | None = None                         # of the previous sync tick
 
     def apply(self, cameras: tuple[CameraView, ...]) -> tuple[CameraView, ...]:
         """The views with their corrections applied; excluded cameras left out."""
@@ -90,19 +92,37 @@ class CameraHealth:
         if not self.s.enabled:
             return
         n = self.s.window
-        for cam in cameras:
-            st = self.cameras.setdefault(cam.name, CameraHealthState(focal=float(cam.K[0, 0])))
-            shifted = boxes.copy()
-            shifted[:, :2] += velocity * (cam.stamp - stamp)
+        cameras = self._due(cameras, stamp)
+        states = [self.cameras.setdefault(c.name, CameraHealthState(focal=float(c.K[0, 0]))) for c in cameras]
+        shifted = np.repeat(boxes[None], len(cameras), axis=0)       # each camera sees the boxes at its stamp
+        shifted[:, :, :2] += velocity[None] * (np.array([c.stamp for c in cameras]) - stamp)[:, None, None]
+        proj, valid = project_into(shifted, [corrected_view(c, st.candidate) for c, st in zip(cameras, states)])
+        for k, (cam, st) in enumerate(zip(cameras, states)):
             past = np.concatenate([np.zeros((0, 2))] + st.votes)
-            p = camera_pairs(cam, shifted, labels, st.candidate, self.s, past)
+            p = camera_pairs(cam, shifted[k], labels, proj[k], valid[k], self.s, past)
             st.seen = (st.seen + [(p.expected, len(p.u))])[-self.s.rate_ticks:]
             st.votes = (st.votes + [p.votes])[-self.s.rate_ticks:]
             if len(p.u):
                 st.u, st.v = np.vstack([st.u, p.u])[-n:], np.vstack([st.v, p.v])[-n:]
                 st.noise = np.concatenate([st.noise, p.noise])[-n:]
                 st.track = np.concatenate([st.track, np.asarray(ids)[p.rows]])[-n:]
+            st.observed = stamp
             self._update(cam.name, st)
+
+    def _due(self, cameras: tuple[CameraView, ...], stamp: float) -> list[CameraView]:
+        """The cameras to observe at this sync tick: those last observed at least `interval` ago (or after a
+        jump back in time), the longest-waiting first, at most ceil(C dt / interval) of them for a tick dt after
+        the previous one. At 2 Hz every camera is observed every tick; a 20 Hz LiDAR spreads them one per tick,
+        which bounds the cost of a tick and keeps the pair window and the `rate_ticks` memory in seconds."""
+        interval, last = self.s.interval, self._last_stamp
+        self._last_stamp = stamp
+        since = {c.name: stamp - self.cameras[c.name].observed if c.name in self.cameras else np.inf
+                 for c in cameras}
+        due = [c for c in cameras if since[c.name] >= interval - 1e-3 or since[c.name] < 0.0]   # 1 ms: stamp jitter
+        if interval <= 0.0 or last is None or stamp <= last:
+            return due
+        cap = int(np.ceil(len(cameras) * (stamp - last) / interval - 1e-9))
+        return sorted(due, key=lambda c: -since[c.name])[:max(cap, 1)]
 
     def report(self) -> dict[str, dict[str, float | str]]:
         """Per camera: reprojection_px, correction_deg, state, pairs, match_rate."""
@@ -122,10 +142,11 @@ class CameraHealth:
                     st.votes = []                                # taken at another candidate
                 st.candidate = fit
                 st.correction = fit if angle >= s.min_correction_deg and self._accept(fit, st) else np.eye(3)
-        st.reprojection_px = _median_px(st.correction, st) if len(st.u) else float("nan")
+        residual = np.linalg.norm(st.u @ st.correction.T - st.v, axis=1)      # of the kept pairs (rad)
+        st.reprojection_px = float(np.median(residual) * st.focal) if len(st.u) else float("nan")
         new = st.state
         judged = len(st.u) >= EXCLUDE_PAIRS and tracks >= EXCLUDE_TRACKS   # no free parameter to fit the noise
-        if (judged and _median_sigma(st.correction, st) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
+        if (judged and np.median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
             new = EXCLUDED
         elif enough or st.state != EXCLUDED:
             new = OK if rotation_angle(st.correction) == 0.0 else CORRECTING
@@ -159,10 +180,6 @@ def _held_out_gain(st: CameraHealthState, train: np.ndarray, start: np.ndarray, 
     return bool(_median_residual(R, u, v, noise) <= (1.0 - s.fit_margin) * _median_residual(np.eye(3), u, v, noise))
 
 
-def _median_px(R: np.ndarray, st: CameraHealthState) -> float:
-    return float(np.median(np.linalg.norm(st.u @ R.T - st.v, axis=1)) * st.focal)
-
-
 def _median_sigma(R: np.ndarray, st: CameraHealthState) -> float:
     """Median residual of the kept pairs in units of their expected noise."""
     return _median_residual(R, st.u, st.v, st.noise)
@@ -189,12 +206,11 @@ def fit_rotation(u: np.ndarray, v: np.ndarray, scale: float | np.ndarray, start:
                  iterations: int = 6) -> np.ndarray:
     """Rotation R minimising sum rho(|R u - v| / scale) (Cauchy rho; rays as unit vectors; `scale` per pair or
     one for all), by IRLS from `start`; each step is the weighted Wahba problem, solved by an SVD."""
-    R = start
+    R, scale2, vt = start, scale ** 2, v.T
     for _ in range(iterations):
         r = np.linalg.norm(u @ R.T - v, axis=1) / scale
-        w = 1.0 / (scale ** 2 * (1.0 + r ** 2))
-        U, _, Vt = np.linalg.svd((v * w[:, None]).T @ u)
-        R = U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
+        U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))) @ u)
+        R = (U * [1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
     return R
 
 
@@ -209,19 +225,18 @@ class Pairs(NamedTuple):
     votes: np.ndarray      # (M, 2) this tick's coarse offset votes
 
 
-def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, correction: np.ndarray,
+def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, proj: np.ndarray, valid: np.ndarray,
                  s: HealthSettings, past_votes: np.ndarray) -> Pairs:
-    """The matched (track, detection) pairs of one camera, and how many tracks project fully inside its image
-    (with the correction); boxes and detections cut by the image border are left out (their centres are
-    biased). The coarse offset is voted by this tick's candidates and `past_votes` (a camera that sees one
-    object per tick still finds it)."""
+    """The matched (track, detection) pairs of one camera, given the boxes' projections (proj, valid) with the
+    camera's candidate correction, and how many tracks project fully inside its image; boxes and detections
+    cut by the image border are left out (their centres are biased). The coarse offset is voted by this tick's
+    candidates and `past_votes` (a camera that sees one object per tick still finds it)."""
     dets = cam.dets
     none, no_votes = np.zeros(0, np.int64), np.zeros((0, 2))
     if not len(boxes):
         return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, 0, no_votes)
     size = np.array([cam.width, cam.height], dtype=np.float64)
-    proj, valid = project_into(boxes, (corrected_view(cam, correction),))
-    proj, valid = proj[0], valid[0] & ~_touches_border(proj[0], size)
+    valid = valid & ~_touches_border(proj, size)
     if not len(dets):
         return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()), no_votes)
     keep_det = ~_touches_border(dets.boxes, size)
@@ -267,9 +282,13 @@ def coarse_offset(d: np.ndarray, s: HealthSettings) -> np.ndarray:
         return np.zeros(2)
     n = int(np.ceil(s.search_px / s.bin_px))
     idx = np.clip(np.floor(d / s.bin_px).astype(int) + n, 0, 2 * n - 1)
-    votes = np.zeros((2 * n + 2, 2 * n + 2))
-    np.add.at(votes, (idx[:, 0] + 1, idx[:, 1] + 1), 1.0)
-    block = sum(np.roll(np.roll(votes, a, 0), b, 1) for a in (-1, 0, 1) for b in (-1, 0, 1))
+    side = 2 * n + 2
+    votes = np.bincount((idx[:, 0] + 1) * side + idx[:, 1] + 1, minlength=side * side).reshape(side, side)
+    ring = np.arange(-1, side + 1) % side               # block[i, j]: the votes of bins i-1..i+1, j-1..j+1 (cyclic)
+    rows = votes[ring]
+    rows = rows[:-2] + rows[1:-1] + rows[2:]
+    cols = rows[:, ring]
+    block = cols[:, :-2] + cols[:, 1:-1] + cols[:, 2:]
     bx, by = np.unravel_index(np.argmax(block), block.shape)
     inside = (np.abs(idx[:, 0] + 1 - bx) <= 1) & (np.abs(idx[:, 1] + 1 - by) <= 1)
     if inside.sum() < 3:

@@ -158,6 +158,7 @@ class HealthSettings:
     exclude_sigma: float = _number(0, 10000, above=True)  # median normalised residual above which it is excluded
     min_match_rate: float = _number(0, 1)
     rate_ticks: int = _count(1, 10000)
+    interval: float = _number(0, 60)                      # seconds between two observations of one camera
     min_correction_deg: float = _number(0, 90)
     max_correction_deg: float = _number(0, 90)
 

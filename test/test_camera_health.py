@@ -150,6 +150,19 @@ def test_a_rotation_error_seen_by_few_tracks_is_not_fitted_but_excluded():
     assert states[-1] == EXCLUDED and health.cameras["CAM_FRONT"].correction_deg == 0.0
 
 
+def test_with_fit_excluded_a_judged_error_seen_by_few_tracks_is_corrected():
+    """The same three cars: the excluded camera is fitted on its pairs and corrected within 0.3 degrees (else
+    lost to fusion); a correct camera seeing them is never excluded, so it stays ok and uncorrected."""
+    error = np.radians([0.0, 3.0, 0.0])
+    health = CameraHealth(replace(SETTINGS, fit_excluded=True))
+    states = _run(health, _stream(error, 20, seed=10, near=20.0, far=40.0, cars=3))
+    assert EXCLUDED in states and states[-1] == CORRECTING
+    assert _error_deg(health, error) < 0.3
+    health = CameraHealth(replace(SETTINGS, fit_excluded=True))
+    states = _run(health, _stream(np.zeros(3), 20, seed=10, near=20.0, far=40.0, cars=3))
+    assert set(states) == {OK} and health.cameras["CAM_FRONT"].correction_deg == 0.0
+
+
 def _observed_per_tick(rate_hz, ticks):
     """Six cameras seeing five cars; per sync tick at `rate_hz`, the cameras observed at that tick."""
     cam, w2c = _front()

@@ -15,7 +15,9 @@ only once they come from `min_tracks` distinct tracks (pairs of one track over m
 States: `ok` (the stated extrinsic fits), `correcting` (a fitted correction is applied: it explains the pairs
 and clearly beats the stated extrinsic), `excluded` (the reprojection error with the applied correction is too
 large to trust, or the camera matches too few of the tracks it should see: it is left out of fusion, stage 3
-and async ticks, so its area counts as uncovered). A camera starts `ok`.
+and async ticks, so its area counts as uncovered). A camera starts `ok`. With `fit_excluded`, an excluded camera
+whose pairs judge it (5 pairs of 2 tracks) is fitted on them and corrected by any fit that explains them: it is
+lost to fusion otherwise, so a fit from fewer tracks than `min_tracks` beats leaving it out.
 """
 from __future__ import annotations
 
@@ -134,21 +136,23 @@ class CameraHealth:
         s = self.s
         tracks = len(np.unique(st.track))
         enough = len(st.u) >= s.min_pairs and tracks >= s.min_tracks
-        if enough:
+        judged = len(st.u) >= EXCLUDE_PAIRS and tracks >= EXCLUDE_TRACKS   # no free parameter to fit the noise
+        rescue = s.fit_excluded and st.state == EXCLUDED and judged
+        if enough or rescue:
             fit = fit_rotation(st.u, st.v, st.noise * s.fit_sigma, st.candidate)
             angle = np.degrees(rotation_angle(fit))
             if angle <= s.max_correction_deg:
                 if rotation_angle(fit.T @ st.candidate) * st.focal > s.bin_px / 2:
                     st.votes = []                                # taken at another candidate
                 st.candidate = fit
-                st.correction = fit if angle >= s.min_correction_deg and self._accept(fit, st) else np.eye(3)
+                accept = (enough and self._accept(fit, st)) or (rescue and _median_sigma(fit, st) <= s.fit_sigma)
+                st.correction = fit if angle >= s.min_correction_deg and accept else np.eye(3)
         residual = np.linalg.norm(st.u @ st.correction.T - st.v, axis=1)      # of the kept pairs (rad)
         st.reprojection_px = float(np.median(residual) * st.focal) if len(st.u) else float("nan")
         new = st.state
-        judged = len(st.u) >= EXCLUDE_PAIRS and tracks >= EXCLUDE_TRACKS   # no free parameter to fit the noise
         if (judged and np.median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
             new = EXCLUDED
-        elif enough or st.state != EXCLUDED:
+        elif enough or rescue or st.state != EXCLUDED:
             new = OK if rotation_angle(st.correction) == 0.0 else CORRECTING
         if new != st.state:
             self.changes.append((name, st.state, new))

@@ -160,6 +160,7 @@ class HealthSettings:
     rate_ticks: int = _count(1, 10000)
     interval: float = _number(0, 60)                      # seconds between two observations of one camera
     min_correction_deg: float = _number(0, 90)
+    fit_excluded: bool = _flag()                          # an excluded camera takes any fit explaining its pairs
     max_correction_deg: float = _number(0, 90)
 
 

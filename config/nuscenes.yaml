@@ -73,7 +73,7 @@ camera_health:             # online extrinsic correction and exclusion per camer
   interval: 0.4            # s between two observations of a camera (every 2 Hz keyframe; a 20 Hz LiDAR is spread)
   min_correction_deg: 0.15 # smaller fitted corrections are not applied (state ok)
   max_correction_deg: 20.0 # larger ones are not trusted
-  fit_excluded: false       # an excluded camera (judged on 5 pairs of 2 tracks) is corrected by any fit
+  fit_excluded: true       # an excluded camera (judged on 5 pairs of 2 tracks) is corrected by any fit
                            # explaining its pairs (median <= fit_sigma), without min_tracks or the held-out test
 
 classes:

@@ -144,21 +144,24 @@ def test_a_correct_camera_that_sees_few_tracks_stays_ok_and_uncorrected():
 
 
 def test_a_rotation_error_seen_by_few_tracks_is_not_fitted_but_excluded():
-    """Three cars for 20 ticks, 3 degrees off: too few tracks to trust a fit, enough to judge the extrinsic."""
-    health = CameraHealth(SETTINGS)
+    """Three cars for 20 ticks, 3 degrees off: too few tracks to trust a fit, enough to judge the extrinsic
+    (without fit_excluded)."""
+    health = CameraHealth(replace(SETTINGS, fit_excluded=False))
     states = _run(health, _stream(np.radians([0.0, 3.0, 0.0]), 20, seed=10, near=20.0, far=40.0, cars=3))
     assert states[-1] == EXCLUDED and health.cameras["CAM_FRONT"].correction_deg == 0.0
 
 
 def test_with_fit_excluded_a_judged_error_seen_by_few_tracks_is_corrected():
-    """The same three cars: the excluded camera is fitted on its pairs and corrected within 0.3 degrees (else
-    lost to fusion); a correct camera seeing them is never excluded, so it stays ok and uncorrected."""
+    """The same three cars with fit_excluded (shipped): the excluded camera is fitted on its pairs and corrected
+    within 0.3 degrees (else lost to fusion); a correct camera seeing them is never excluded, so it stays ok and
+    uncorrected."""
+    assert SETTINGS.fit_excluded
     error = np.radians([0.0, 3.0, 0.0])
-    health = CameraHealth(replace(SETTINGS, fit_excluded=True))
+    health = CameraHealth(SETTINGS)
     states = _run(health, _stream(error, 20, seed=10, near=20.0, far=40.0, cars=3))
     assert EXCLUDED in states and states[-1] == CORRECTING
     assert _error_deg(health, error) < 0.3
-    health = CameraHealth(replace(SETTINGS, fit_excluded=True))
+    health = CameraHealth(SETTINGS)
     states = _run(health, _stream(np.zeros(3), 20, seed=10, near=20.0, far=40.0, cars=3))
     assert set(states) == {OK} and health.cameras["CAM_FRONT"].correction_deg == 0.0
 

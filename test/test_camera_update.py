@@ -178,3 +178,13 @@ def test_a_batch_of_rows_in_different_cameras_equals_each_row_alone():
     np.testing.assert_allclose(both.X, np.vstack([one.X, two.X]), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(both.P, np.vstack([one.P, two.P]), rtol=1e-12, atol=1e-12)
     assert not np.allclose(both.X, X)
+
+
+def test_gate_table_is_the_chi_square_quantile_bit_for_bit():
+    # the table is written without scipy.stats (its import costs the node start ~1.4 s): it must stay chi2.ppf,
+    # the textbook values (3.841 for one bound at 95 %) included
+    from scipy.stats import chi2
+    from fusion_poly_ros.core.camera_update import _gate_table
+    assert _gate_table(0.95)[1] == pytest.approx(3.841458820694124, abs=1e-12)
+    for p in (0.0, 0.5, 0.95, 0.99, 0.9973, 1.0):
+        assert _gate_table(p).tobytes() == np.r_[np.inf, chi2.ppf(p, np.arange(1, 5))].tobytes(), p

@@ -125,6 +125,15 @@ def test_entry_point_stops_cleanly_on_sigint():
     assert "Traceback" not in err and "Error" not in err
 
 
+def test_the_node_module_leaves_the_slow_imports_out():
+    # scipy.stats alone costs the node start ~1.4 s of its ~3 s; tqdm and matplotlib are replay / report tools
+    code = ("import sys, fusion_poly_ros.node; "
+            "print(*[m for m in ('scipy.stats', 'tqdm', 'matplotlib') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=os.environ, capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert out.strip() == ""
+
+
 def test_vision_msgs_input_subscribes_detection_arrays_or_names_the_missing_package(context):
     overrides = [Parameter("input_format", value="vision_msgs"), Parameter("cameras", value=["CAM_FRONT"])]
     try:

@@ -26,6 +26,8 @@ for rev in "$BASE" "$NEW"; do
     dir=$WORK/src_$(git -C "$REPO" rev-parse --short "$rev")
     if [ ! -d "$dir" ]; then
         mkdir -p "$dir.tmp" && git -C "$REPO" archive "$rev" | tar -x -C "$dir.tmp" && mv "$dir.tmp" "$dir"
+        # bytecode as an installed tree has it (also under PYTHONDONTWRITEBYTECODE, which reads but never writes)
+        "$PY" -m compileall -q "$dir" > /dev/null
         # load (or compile, on the export's first run) the numba kernels outside the timed runs
         PYTHONPATH=$dir "$PY" -c "import fusion_poly_ros.core.tracker as t; getattr(t, 'kernels', None) and t.kernels.warm_up()"
     fi

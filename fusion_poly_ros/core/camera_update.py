@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from . import motion
 from .gaam import clipped_bounds
@@ -78,8 +78,9 @@ class RowViews:
 
 @lru_cache(maxsize=8)
 def _gate_table(probability: float) -> np.ndarray:
-    """Chi-square quantiles for 0..4 measured bounds (0 is never used: such rows are unmeasured)."""
-    return np.r_[np.inf, chi2.ppf(probability, np.arange(1, 5))]
+    """Chi-square quantiles for 0..4 measured bounds (0 is never used: such rows are unmeasured), written as
+    scipy.stats' chi2.ppf computes them (2 P^-1(k/2, p)), since importing scipy.stats costs the node ~1.4 s."""
+    return np.r_[np.inf, 2 * gammaincinv(np.arange(1, 5) / 2, probability)]
 
 
 @dataclass

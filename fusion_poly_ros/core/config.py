@@ -16,6 +16,9 @@ import yaml
 
 from .types import CLASSES
 
+# libyaml's parser where PyYAML has it (the same documents, ~10x faster: a node start parses the config)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 MOTION_MODELS = ("CV", "CA", "CTRV", "CTRA", "BICYCLE")
 
 
@@ -316,7 +319,7 @@ def load_config(path: str | Path) -> TrackerConfig:
     """Load and validate a tracker YAML file."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.load(path.read_text(), Loader=_LOADER)
     except OSError as exc:
         raise ConfigError(f"cannot read config {path}: {exc.strerror}") from exc
     except yaml.YAMLError as exc:

@@ -21,7 +21,8 @@ PY=$REPO/.venv/bin/python
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 RUN=(nice -n "${NICE:-0}" taskset -c "$CPU")
 
-mkdir -p "$WORK"
+mkdir -p "$WORK" && WORK=$(cd "$WORK" && pwd)
+cd "$WORK"                                   # a cwd of the repo would shadow the exports on sys.path
 for rev in "$BASE" "$NEW"; do
     dir=$WORK/src_$(git -C "$REPO" rev-parse --short "$rev")
     if [ ! -d "$dir" ]; then
@@ -32,7 +33,6 @@ for rev in "$BASE" "$NEW"; do
         PYTHONPATH=$dir "$PY" -c "import fusion_poly_ros.core.tracker as t; getattr(t, 'kernels', None) and t.kernels.warm_up()"
     fi
 done
-cd "$WORK"                                   # a cwd of the repo would shadow the exports on sys.path
 
 summary() {   # one bench --json line -> the figures compared
     "$PY" -c '

@@ -5,7 +5,8 @@
 #
 # usage: tools/speed_ab.sh BASE_REV NEW_REV WHAT [WORK_DIR]
 #   WHAT      bench   `fusion-poly bench --scenario $SCENARIO --cpu $CPU --json` (core: sync / async tick)
-#             replay  `fusion-poly replay $BAGS --jobs 1` pinned to $CPU (whole replay; md5 of the submissions)
+#             replay  `fusion-poly replay $BAGS --jobs 1` pinned to $CPU (whole replay: wall, process CPU; md5 of
+#                     the submissions)
 #             start   tools/node_start.py pinned to $CPU (node construction, first sync tick)
 #             node    `fusion-poly bench --node --node-rates $RATES` (node latency over DDS)
 #   WORK_DIR  scratch folder (default /tmp/speed_ab): the exports and every run's output
@@ -13,7 +14,7 @@
 #              RATES (default 1), NICE (niceness of both sides, default 0), ROS_DOMAIN_ID (for start, node).
 set -euo pipefail
 
-[ $# -ge 3 ] || { sed -n 2,15p "$0" >&2; exit 2; }
+[ $# -ge 3 ] || { sed -n 2,16p "$0" >&2; exit 2; }
 BASE=$1 NEW=$2 WHAT=$3 WORK=${4:-/tmp/speed_ab}
 ROUNDS=${ROUNDS:-2} CPU=${CPU:-1} SCENARIO=${SCENARIO:-nuscenes} BAGS=${BAGS:-/tmp/abl/s0/bags} RATES=${RATES:-1}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
@@ -52,9 +53,10 @@ for i in $(seq "$ROUNDS"); do
         case $WHAT in
             bench)  "${RUN[@]}" "$PY" -m fusion_poly_ros.cli bench --scenario "$SCENARIO" --cpu "$CPU" --json 2>/dev/null \
                         | tee "$WORK/bench_${short}_$i.json" | summary ;;
-            replay) "${RUN[@]}" "$PY" -m fusion_poly_ros.cli replay "$BAGS" --out "$WORK/replay_$short.json" --jobs 1 \
-                        > "$WORK/replay_${short}_$i.log" 2>/dev/null
-                    head -1 "$WORK/replay_${short}_$i.log"
+            replay) TIMEFORMAT="process CPU %U s user + %S s sys"
+                    { time "${RUN[@]}" "$PY" -m fusion_poly_ros.cli replay "$BAGS" --out "$WORK/replay_$short.json" \
+                        --jobs 1 > "$WORK/replay_${short}_$i.log" 2>/dev/null; } 2> "$WORK/replay_${short}_$i.cpu"
+                    echo "$(head -1 "$WORK/replay_${short}_$i.log"); $(cat "$WORK/replay_${short}_$i.cpu")"
                     md5sum "$WORK/replay_$short.json" ;;
             start)  "${RUN[@]}" "$PY" "$REPO/tools/node_start.py" 2>/dev/null | tail -1 ;;
             node)   echo; nice -n "${NICE:-0}" "$PY" -m fusion_poly_ros.cli bench --node --node-rates "$RATES" 2>&1 \

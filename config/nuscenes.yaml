@@ -41,7 +41,7 @@ association:
   camera_time_shift: true  # stage 3 / async: move predicted tracks to each camera's own stamp (official: off)
 
 fate:
-  camera_motion_update: false  # async 2D matches update position and velocity in the image plane (official: off)
+  camera_motion_update: true   # async 2D matches update position and velocity in the image plane (official: off)
   gamma: 1.0               # gamma in R = gamma C of that update (the official 1e12, "a huge constant", makes it a no-op)
   camera_pixel_std: 1.5    # C: per-bound std = camera_pixel_std + camera_rel_std[class] * box extent, in px
   camera_gate_probability: 0.99  # chi-square gate of the image-plane update (Mahalanobis distance of the bounds)

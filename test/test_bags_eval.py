@@ -8,12 +8,13 @@ import pytest
 from bags_data import SPLIT, dataset
 from eval_oracle import details_differences, summary_differences
 
-from fusion_poly_ros.bags.ablation import EXPERIMENTS, EXPERIMENTS_12HZ, AblationRow, markdown_table, run_ablation
+from fusion_poly_ros.bags.ablation import (EXPERIMENTS, EXPERIMENTS_12HZ, EXPERIMENTS_UPDATE, AblationRow, markdown_table,
+                                           run_ablation)
 from fusion_poly_ros.bags.baseline import detections_as_tracks
 from fusion_poly_ros.bags.evaluate import (CHART_PNG, DETAILS_JSON, ENGINES, SUMMARY_JSON, evaluate, format_table,
                                            load_result)
 from fusion_poly_ros.cli import main
-from fusion_poly_ros.core.config import default_config
+from fusion_poly_ros.core.config import default_config, from_dict
 from fusion_poly_ros.errors import UserError
 from fusion_poly_ros.nuscenes.synth import VERSION
 
@@ -125,14 +126,22 @@ def test_ablation_runs_selected_experiments_on_the_same_bags(tmp_path):
         assert summary_differences(devkit.summary, load_result(tmp_path / r.experiment.name / "eval").summary) == []
 
 
-def test_12_hz_experiments_replay_the_12_hz_bags_with_and_without_the_motion_update(tmp_path):
-    exp8, exp9 = EXPERIMENTS_12HZ
-    assert (exp8.name, exp8.camera_hz, exp8.camera_update) == ("Exp8", 12, True)
-    assert (exp9.name, exp9.camera_hz, exp9.camera_update) == ("Exp9", 12, False)
-    assert exp8.switches == next(e for e in EXPERIMENTS if e.name == "Exp7").switches
-    assert exp8.config(default_config()).fate.camera_motion_update is True
-    assert exp9.config(default_config()).fate.camera_motion_update is False
-    assert exp8.label == "Exp8 (12 Hz 2D, 2D motion update)" and EXPERIMENTS[7].label == "Exp7"
+def test_motion_update_rows_are_exp7_with_the_update_on_4_and_12_hz_and_the_paper_rows_have_it_off(tmp_path):
+    (exp8,), (exp9, exp10) = EXPERIMENTS_UPDATE, EXPERIMENTS_12HZ
+    rows = {e.name: (e.camera_hz, e.camera_update) for e in (*EXPERIMENTS, exp8, exp9, exp10)}
+    assert rows == {**{f"Exp{i}": (4, False) for i in range(8)}, "Exp8": (4, True), "Exp9": (12, False),
+                    "Exp10": (12, True)}
+    exp7 = next(e for e in EXPERIMENTS if e.name == "Exp7")
+    assert exp8.switches == exp9.switches == exp10.switches == exp7.switches
+    raw = default_config().raw
+    for update in (False, True):            # whatever the base config says, each row sets the update itself
+        raw["fate"]["camera_motion_update"] = update
+        base = from_dict(raw)
+        assert [e.config(base).fate.camera_motion_update for e in (exp7, exp8, exp9, exp10)] == [False, True,
+                                                                                                 False, True]
+        assert exp7.config(base).switches == base.switches
+    assert (exp7.label, exp8.label) == ("Exp7", "Exp8 (4 Hz 2D, 2D motion update)")
+    assert exp10.label == "Exp10 (12 Hz 2D, 2D motion update)" and exp9.label == "Exp9 (12 Hz 2D, no 2D update)"
     with pytest.raises(UserError, match="bags-12hz"):
-        run_ablation(tmp_path, VERSION, SPLIT, [tmp_path], tmp_path, default_config(), experiments=[exp8],
+        run_ablation(tmp_path, VERSION, SPLIT, [tmp_path], tmp_path, default_config(), experiments=[exp10],
                      progress=False)

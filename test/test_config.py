@@ -47,7 +47,7 @@ def test_shipped_config_loads_with_reference_numbers():
     assert cfg.switches == Switches(use_async=True, facm=True, fate=True, gaam=True, coverage=True)
     assert (cfg.gaam.max_nfev, cfg.gaam.prior_sigma_position, cfg.gaam.prior_sigma_size) == (40, 2.0, 0.2)
     assert cfg.camera_health.enabled is True
-    assert cfg.fate.camera_motion_update is False and cfg.timing.q_reference_dt == 0.5
+    assert cfg.fate.camera_motion_update is True and cfg.timing.q_reference_dt == 0.5
     assert cfg.official == OfficialSettings(fixed_dt=False, sync_covariance=False, tick_records=False,
                                             raw_birth_score=False, integer_pixels=False)
     assert load_config(default_config_path()).classes.alpha.tolist() == p.alpha.tolist()

@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 # every key in which the profile departs from nuscenes.yaml (docs/official_profile.md lists each with its effect)
 PROFILE_KEYS = {("official", "fixed_dt"), ("official", "sync_covariance"), ("official", "tick_records"),
                 ("official", "raw_birth_score"), ("official", "integer_pixels"), ("association", "camera_time_shift"),
-                ("switches", "coverage"), ("camera_health", "enabled")}
+                ("switches", "coverage"), ("camera_health", "enabled"), ("fate", "camera_motion_update")}
 PED = CLASS_INDEX["pedestrian"]
 LIMIT = 0.01        # cost limit on 1 - IoU2D of the integer-projection tests
 
@@ -47,6 +47,7 @@ def test_official_profile_differs_from_the_default_only_in_its_documented_keys()
     assert changed == PROFILE_KEYS
     cfg = load_config(config_path("official.yaml"))
     assert all(vars(cfg.official).values()) and not cfg.association.camera_time_shift
+    assert not cfg.fate.camera_motion_update and default_config().fate.camera_motion_update
     assert cfg.classes.theta_fm.tolist() == default_config().classes.theta_fm.tolist()
 
 

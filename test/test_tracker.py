@@ -92,17 +92,18 @@ def test_async_ticks_are_ignored_when_switched_off():
     assert len(by_stamp[2.0]) == 0 and by_stamp[2.5].id.tolist() == [0, 1, 2]
 
 
-def test_camera_motion_update_is_a_switch_off_in_the_shipped_config():
+def test_camera_motion_update_is_a_switch_on_in_the_shipped_config():
     ticks = _scene(with_async=True)
     seen = _truth(0.25)
     seen[1, 1] += 0.3                                                       # the images see the pedestrian 0.3 m left
     ticks[1] = async_tick(0.25, seen, LABELS)
-    trk, off = _run(ticks)
-    assert trk.stats["camera_motion_updates_skipped"] == 18 and "camera_motion_updates" not in trk.stats
-    raw = default_config().raw
-    raw["fate"].update(camera_motion_update=True, gamma=1.0)
-    trk, on = _run(ticks, from_dict(raw))
+    assert default_config().fate.camera_motion_update and default_config().fate.gamma == 1.0
+    trk, on = _run(ticks)
     assert trk.stats["camera_motion_updates"] > 0 and "camera_motion_updates_skipped" not in trk.stats
+    raw = default_config().raw
+    raw["fate"]["camera_motion_update"] = False
+    trk, off = _run(ticks, from_dict(raw))
+    assert trk.stats["camera_motion_updates_skipped"] == 18 and "camera_motion_updates" not in trk.stats
     assert ticks[1].stamp == 0.25 and not ticks[1].sync                    # the first async tick
     np.testing.assert_array_equal(on[0].boxes, off[0].boxes)
     moved = on[1].boxes[:, :3] - off[1].boxes[:, :3]                       # the 2D boxes moved the tracks

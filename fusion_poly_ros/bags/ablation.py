@@ -1,6 +1,6 @@
-"""The paper's ablation (Exp0..Exp7: async data, FACM, FATE, GAAM on/off) on the same bags, as a markdown table,
-and with 12 Hz bags of the same scenes Exp8 / Exp9: every camera image, with and without the image-plane motion
-update."""
+"""The paper's ablation (Exp0..Exp7: async data, FACM, FATE, GAAM on/off, the image-plane motion update off as in
+the paper) on the same bags, Exp8 (the full configuration with the motion update: the shipped config), and with
+12 Hz bags of the same scenes Exp9 / Exp10: every camera image, without and with the update; as a markdown table."""
 from __future__ import annotations
 
 import json
@@ -29,7 +29,7 @@ class Experiment:
     fate: bool
     gaam: bool
     camera_hz: int = 4                    # 12: replays the 12 Hz bags
-    camera_update: bool | None = None     # fate.camera_motion_update (None: as in the config)
+    camera_update: bool = False           # fate.camera_motion_update (off in the paper's rows)
 
     @property
     def switches(self) -> dict[str, bool]:
@@ -37,22 +37,23 @@ class Experiment:
 
     @property
     def label(self) -> str:
-        """The table's index cell: the name, with the camera stream and the motion update where set."""
-        if self.camera_update is None and self.camera_hz == 4:
+        """The table's index cell: the name, with the camera stream and the motion update unless a paper row."""
+        if not self.camera_update and self.camera_hz == 4:
             return self.name
-        update = "" if self.camera_update is None else (", 2D motion update" if self.camera_update else ", no 2D update")
-        return f"{self.name} ({self.camera_hz} Hz 2D{update})"
+        update = "2D motion update" if self.camera_update else "no 2D update"
+        return f"{self.name} ({self.camera_hz} Hz 2D, {update})"
 
     def config(self, base: TrackerConfig) -> TrackerConfig:
         cfg = base.with_switches(**self.switches)
-        if self.camera_update is None:
+        if cfg.fate.camera_motion_update == self.camera_update:
             return cfg
         raw = cfg.raw
         raw["fate"]["camera_motion_update"] = self.camera_update
         return from_dict(raw, cfg.source)
 
 
-# The switch table of the paper's ablation (Table "Ablation experiment of Fusion-Poly on nuScenes val set").
+# The switch table of the paper's ablation (Table "Ablation experiment of Fusion-Poly on nuScenes val set"),
+# without the motion update (the paper has none).
 EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("Exp0", False, False, False, False),
     Experiment("Exp1", False, True, False, False),
@@ -63,10 +64,12 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("Exp6", True, True, True, False),
     Experiment("Exp7", True, True, True, True),
 )
-# The same full configuration on the 12 Hz camera stream (run when 12 Hz bags are given).
+# The full configuration with the motion update on the 4 Hz stream: config/nuscenes.yaml.
+EXPERIMENTS_UPDATE: tuple[Experiment, ...] = (Experiment("Exp8", True, True, True, True, camera_update=True),)
+# The full configuration on the 12 Hz camera stream (run when 12 Hz bags are given).
 EXPERIMENTS_12HZ: tuple[Experiment, ...] = (
-    Experiment("Exp8", True, True, True, True, camera_hz=12, camera_update=True),
     Experiment("Exp9", True, True, True, True, camera_hz=12, camera_update=False),
+    Experiment("Exp10", True, True, True, True, camera_hz=12, camera_update=True),
 )
 
 
@@ -88,10 +91,10 @@ def run_ablation(dataroot: str | Path, version: str, split: str, bags: Sequence[
                  engine: str = "fast") -> list[AblationRow]:
     """Replay the bags once per experiment, evaluate each (fast engine or devkit), write ablation.md and .json.
 
-    experiments: default Exp0..Exp7, and Exp8, Exp9 when `bags_12hz` (12 Hz bags of the same scenes) is given.
+    experiments: default Exp0..Exp8, and Exp9, Exp10 when `bags_12hz` (12 Hz bags of the same scenes) is given.
     """
     if experiments is None:
-        experiments = EXPERIMENTS + (EXPERIMENTS_12HZ if bags_12hz else ())
+        experiments = EXPERIMENTS + EXPERIMENTS_UPDATE + (EXPERIMENTS_12HZ if bags_12hz else ())
     twelve = any(e.camera_hz == 12 for e in experiments)
     if twelve and not bags_12hz:
         raise UserError("the 12 Hz experiments need --bags-12hz")

@@ -8,8 +8,8 @@ import pytest
 from bags_data import SPLIT, dataset
 from eval_oracle import details_differences, summary_differences
 
-from fusion_poly_ros.bags.ablation import (EXPERIMENTS, EXPERIMENTS_12HZ, EXPERIMENTS_UPDATE, AblationRow, markdown_table,
-                                           run_ablation)
+from fusion_poly_ros.bags.ablation import (EXPERIMENTS, EXPERIMENTS_12HZ, EXPERIMENTS_UPDATE, AblationRow,
+                                           markdown_table, run_ablation)
 from fusion_poly_ros.bags.baseline import detections_as_tracks
 from fusion_poly_ros.bags.evaluate import (CHART_PNG, DETAILS_JSON, ENGINES, SUMMARY_JSON, evaluate, format_table,
                                            load_result)

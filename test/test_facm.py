@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fusion_poly_ros.core.config import default_config
+from fusion_poly_ros.core.config import default_config, from_dict
 from fusion_poly_ros.core.facm import match_2d, match_3d
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D, Tick, UpdateKind
@@ -72,6 +72,14 @@ def test_mix_detection_without_track_is_born_and_2d_never_gives_birth():
 
 # ------------------------------------------------------------------ async stage uses theta_async
 
+def _without_camera_update():
+    """The shipped config with the camera motion update off: the narrowed boxes below probe the association
+    limits, and the update (its own matches, IoU >= 0.3) would move the tracks towards them."""
+    raw = CFG.raw
+    raw["fate"]["camera_motion_update"] = False
+    return from_dict(raw)
+
+
 def _shrunk_cameras(stamp, box, label, iou):
     """Cameras whose only 2D box is the projection of `box` narrowed to IoU `iou` with it."""
     cams = cameras_at(stamp, box[None], np.array([label]))
@@ -90,7 +98,7 @@ def test_async_tick_matches_with_theta_async_and_sync_stage_3_with_theta_tm():
     # pedestrian: async needs IoU >= 0.2 (theta_async 0.8), sync stage 3 needs IoU >= 0.7 (theta_tm 0.3)
     assert (P.theta_async[PED], P.theta_tm[PED]) == (0.8, 0.3)
     ped = np.array([10.0, 0.0, 0.9, 0.7, 0.7, 1.75, 0.0])
-    trk = FusionPolyTracker(CFG)
+    trk = FusionPolyTracker(_without_camera_update())
     _born(trk, ped[None], [PED])
     out = trk.step(Tick(0.25, False, cameras=_shrunk_cameras(0.25, ped, PED, 0.5)))
     assert _kinds(out) == {0: UpdateKind.CAMERA_ASYNC}
@@ -102,7 +110,7 @@ def test_async_tick_matches_with_theta_async_and_sync_stage_3_with_theta_tm():
 
 def test_async_limit_is_per_class():
     # car: theta_async 0.1 -> IoU 0.5 is not enough at an async tick
-    trk = FusionPolyTracker(CFG)
+    trk = FusionPolyTracker(_without_camera_update())
     _born(trk, A[None], [CAR])
     out = trk.step(Tick(0.25, False, cameras=_shrunk_cameras(0.25, A, CAR, 0.5)))
     assert _kinds(out) == {0: UpdateKind.PREDICTED}

@@ -121,7 +121,7 @@ def test_entry_point_stops_cleanly_on_sigint():
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0
+    assert proc.returncode == 0, err
     assert "Traceback" not in err and "Error" not in err
 
 

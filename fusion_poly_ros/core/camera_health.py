@@ -1,7 +1,7 @@
 """Camera health and online extrinsic correction.
 
 Per camera, pairs of (projection of a confident LiDAR-confirmed track, 2D detection) are collected at sync
-ticks. Matching survives large calibration errors: a coarse search first finds the image offset that most
+ticks, at most once per `interval` seconds (`CameraHealth._due`). Matching survives large calibration errors: a coarse search first finds the image offset that most
 same-class pairs agree on (a vote over their centre differences), then boxes are matched by IoU at that offset.
 Each pair is kept as two viewing rays in the camera frame: u, through the centre of the track's projection
 with the stated extrinsic, and v, through the centre of the detected box, with its expected noise: a pixel
@@ -50,8 +50,8 @@ class CameraHealthState:
     candidate: np.ndarray = field(default_factory=lambda: np.eye(3))    # latest fit, used for matching
     state: str = OK
     reprojection_px: float = float("nan")   # median residual of the kept pairs with the applied correction
-    seen: list = field(default_factory=list)  # (expected, matched) tracks of the last sync ticks
-    votes: list = field(default_factory=list)  # coarse offset votes (K, 2) of the last sync ticks, same candidate
+    seen: list = field(default_factory=list)  # (expected, matched) tracks of the last observations
+    votes: list = field(default_factory=list)  # coarse offset votes (K, 2) of the last observations, same candidate
     observed: float = -np.inf                 # sync stamp of the last observation
 
     @property

@@ -1,8 +1,9 @@
 """Camera health and online extrinsic correction.
 
 Per camera, pairs of (projection of a confident LiDAR-confirmed track, 2D detection) are collected at sync
-ticks, at most once per `interval` seconds (`CameraHealth._due`). Matching survives large calibration errors: a coarse search first finds the image offset that most
-same-class pairs agree on (a vote over their centre differences), then boxes are matched by IoU at that offset.
+ticks, at most once per `interval` seconds (`CameraHealth._due`). Matching survives large calibration errors:
+a coarse search first finds the image offset that most same-class pairs agree on (a vote over their centre
+differences), then boxes are matched by IoU at that offset.
 Each pair is kept as two viewing rays in the camera frame: u, through the centre of the track's projection
 with the stated extrinsic, and v, through the centre of the detected box, with its expected noise: a pixel
 floor plus a share of the box size (2D box noise and the track's own 3D error both grow with the box's size in
@@ -147,7 +148,7 @@ class CameraHealth:
                 st.candidate = fit
                 accept = (enough and self._accept(fit, st)) or (rescue and _median_sigma(fit, st) <= s.fit_sigma)
                 st.correction = fit if angle >= s.min_correction_deg and accept else np.eye(3)
-        residual = np.linalg.norm(st.u @ st.correction.T - st.v, axis=1)      # of the kept pairs (rad)
+        residual = _ray_residuals(st.correction, st.u, st.v)                   # of the kept pairs (rad)
         st.reprojection_px = float(np.median(residual) * st.focal) if len(st.u) else float("nan")
         new = st.state
         if (judged and np.median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
@@ -191,7 +192,12 @@ def _median_sigma(R: np.ndarray, st: CameraHealthState) -> float:
 
 def _median_residual(R: np.ndarray, u: np.ndarray, v: np.ndarray, noise: np.ndarray) -> float:
     """Median of |R u - v| / noise over pairs."""
-    return float(np.median(np.linalg.norm(u @ R.T - v, axis=1) / noise))
+    return float(np.median(_ray_residuals(R, u, v) / noise))
+
+
+def _ray_residuals(R: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """|R u - v| per pair (rad)."""
+    return np.linalg.norm(u @ R.T - v, axis=1)
 
 
 def rotation_angle(R: np.ndarray) -> float:
@@ -228,6 +234,12 @@ class Pairs(NamedTuple):
     expected: int          # tracks projecting fully inside the image (with the correction)
     votes: np.ndarray      # (M, 2) this tick's coarse offset votes
 
+    @classmethod
+    def empty(cls, expected: int = 0, votes: np.ndarray | None = None) -> "Pairs":
+        """No pairs."""
+        return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), expected,
+                   np.zeros((0, 2)) if votes is None else votes)
+
 
 def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, proj: np.ndarray, valid: np.ndarray,
                  s: HealthSettings, past_votes: np.ndarray) -> Pairs:
@@ -236,23 +248,21 @@ def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, proj: n
     cut by the image border are left out (their centres are biased). The coarse offset is voted by this tick's
     candidates and `past_votes` (a camera that sees one object per tick still finds it)."""
     dets = cam.dets
-    none, no_votes = np.zeros(0, np.int64), np.zeros((0, 2))
     if not len(boxes):
-        return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, 0, no_votes)
+        return Pairs.empty()
     size = np.array([cam.width, cam.height], dtype=np.float64)
     valid = valid & ~_touches_border(proj, size)
     if not len(dets):
-        return Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()), no_votes)
+        return Pairs.empty(int(valid.sum()))
     keep_det = ~_touches_border(dets.boxes, size)
     votes = offset_votes(proj[valid], labels[valid], dets.boxes[keep_det], dets.label[keep_det], s)
-    empty = Pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), none, int(valid.sum()), votes)
     offset = coarse_offset(np.concatenate([past_votes, votes]), s)
     shifted = proj + np.r_[offset, offset]
     limit = 1.0 - s.match_iou
     rows, cols = match_image_boxes(shifted, valid, labels, np.full(len(boxes), limit), dets.boxes,
                                    dets.label, np.where(keep_det, limit, -1.0))
     if not len(rows):
-        return empty
+        return Pairs.empty(int(valid.sum()), votes)
     centre, ok = _stated_centres(cam, boxes[rows])
     b = dets.boxes[cols]
     det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2

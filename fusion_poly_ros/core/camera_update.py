@@ -75,6 +75,10 @@ class RowViews:
         size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64).reshape(-1, 2)
         return cls(K[index], T[index], size[index], np.asarray(dt, dtype=np.float64))
 
+    def subset(self, rows) -> "RowViews":
+        """The views of `rows` (an index or a mask)."""
+        return RowViews(self.K[rows], self.world_to_cam[rows], self.size[rows], self.dt[rows])
+
 
 @lru_cache(maxsize=8)
 def _gate_table(probability: float) -> np.ndarray:
@@ -114,8 +118,7 @@ def predicted_bounds_rows(model: str, X: np.ndarray, views: RowViews) -> tuple[n
         box, ok, H = np.full((n, 4), -1.0), np.zeros((n, 4), dtype=bool), np.zeros((n, 4, d))
         if n == 0 or not pinhole.any():
             return box, ok, H
-        sub = RowViews(K[pinhole], T[pinhole], views.size[pinhole], views.dt[pinhole])
-        box[pinhole], ok[pinhole], H[pinhole] = predicted_bounds_rows(model, X[pinhole], sub)
+        box[pinhole], ok[pinhole], H[pinhole] = predicted_bounds_rows(model, X[pinhole], views.subset(pinhole))
         return box, ok, H
     KR = K @ T[:, :3, :3]                                                        # (n, 3, 3)
     local = corners(boxes) - boxes[:, None, :3]                                  # (n, 8, 3)

@@ -326,9 +326,8 @@ class FusionPolyTracker:
         tr = self.tracks
         for model, sel in self._model_groups(rows):
             rr, d = rows[sel], motion.STATE_DIM[model]
-            sub = RowViews(views.K[sel], views.world_to_cam[sel], views.size[sel], views.dt[sel])
-            res = image_update_rows(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel], sub,
-                                    self._camera_noise)
+            res = image_update_rows(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel],
+                                    views.subset(sel), self._camera_noise)
             tr.X[rr, :d] = res.X
             tr.P[rr, :d, :d] = res.P
             self.stats["camera_motion_updates"] += int(res.updated.sum())

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from fusion_poly_ros.core import camera_health
 from fusion_poly_ros.core.camera_health import (CORRECTING, EXCLUDED, OK, CameraHealth, corrected_view,
-                                                 fit_rotation, rotation_angle)
+                                                 fit_rotation, fit_rotations, rotation_angle)
 from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CameraView, Detections2D
@@ -79,6 +80,55 @@ def test_fit_rotation_solves_the_wahba_problem_with_outliers():
     v[:5] = rng.normal(size=(5, 3))
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     assert rotation_angle(fit_rotation(u, v, 1e-3, np.eye(3)).T @ R) < 1e-6
+
+
+def test_a_batched_fit_recovers_each_rotation_and_equals_the_fit_of_each_set_alone():
+    rng = np.random.default_rng(12)
+    rotvecs = rng.normal(0.0, 0.03, (4, 3))
+    u = rng.normal(size=(4, 40, 3))
+    u /= np.linalg.norm(u, axis=2, keepdims=True)
+    v = np.einsum("cij,cnj->cni", Rotation.from_rotvec(rotvecs).as_matrix(), u)
+    scale, start = rng.uniform(1e-3, 5e-3, (4, 40)), np.repeat(np.eye(3)[None], 4, axis=0)
+    R = fit_rotations(u, v, scale, start)
+    for c in range(4):
+        assert rotation_angle(R[c].T @ Rotation.from_rotvec(rotvecs[c]).as_matrix()) < 1e-6
+        assert np.array_equal(R[c], fit_rotation(u[c], v[c], scale[c], start[c]))
+
+
+def test_cameras_observed_together_decide_as_each_camera_alone():
+    """Four cameras in one observation (two with as many pairs as each other, so fitted in one batch) reach
+    the same states and corrections, bit for bit, as each camera observed by a health of its own."""
+    errors = {"A": [0.0, 0.05, 0.0], "B": [0.0, 0.05, 0.0], "C": [0.02, 0.0, -0.01], "D": [0.0, 0.0, 0.0]}
+    seeds = {"A": 2, "B": 2, "C": 3, "D": 4}
+    streams = {k: list(_stream(np.array(e), 6, seed=seeds[k])) for k, e in errors.items()}
+    together, alone = CameraHealth(SETTINGS), {k: CameraHealth(SETTINGS) for k in errors}
+    for t in range(6):
+        views = tuple(replace(streams[k][t][0], name=k) for k in errors)
+        view, boxes, labels, ids = streams["A"][t]
+        boxes, labels, ids = (np.vstack([streams[k][t][1] for k in errors]), np.concatenate(
+            [streams[k][t][2] for k in errors]), np.concatenate([streams[k][t][3] + 10**6 * i for i, k in
+                                                                enumerate(errors)]))
+        together.observe(views, boxes, labels, np.zeros((len(boxes), 2)), view.stamp, ids)
+        for v in views:
+            alone[v.name].observe((v,), boxes, labels, np.zeros((len(boxes), 2)), view.stamp, ids)
+    assert {k: together.cameras[k].state for k in errors} == {"A": CORRECTING, "B": CORRECTING, "C": CORRECTING,
+                                                              "D": OK}
+    for k in errors:
+        assert together.cameras[k].state == alone[k].cameras[k].state
+        assert np.array_equal(together.cameras[k].correction, alone[k].cameras[k].correction)
+        assert np.array_equal(together.cameras[k].candidate, alone[k].cameras[k].candidate)
+
+
+def test_a_fit_too_small_to_apply_is_kept_as_candidate_without_the_held_out_checks(monkeypatch):
+    calls = []
+    held_out = camera_health._held_out_gain
+    monkeypatch.setattr(camera_health, "_held_out_gain", lambda *a: calls.append(1) or held_out(*a))
+    health = CameraHealth(SETTINGS)
+    assert set(_run(health, _stream(np.zeros(3), 6, seed=7))) == {OK} and not calls
+    st = health.cameras["CAM_FRONT"]
+    assert 0.0 < np.degrees(rotation_angle(st.candidate)) < SETTINGS.min_correction_deg and st.correction_deg == 0.0
+    _run(CameraHealth(SETTINGS), _stream(np.array([0.0, 0.05, 0.0]), 2, seed=2))
+    assert calls                                             # a first correction is checked on held-out tracks
 
 
 def test_a_known_1_5_degree_error_is_recovered_within_0_2_degrees():

@@ -110,7 +110,10 @@ class CameraHealth:
                 st.noise = np.concatenate([st.noise, p.noise])[-n:]
                 st.track = np.concatenate([st.track, np.asarray(ids)[p.rows]])[-n:]
             st.observed = stamp
-            self._update(cam.name, st)
+        evidence = [self._evidence(st) for st in states]
+        fits = self._fits([st if ev.fit else None for st, ev in zip(states, evidence)])
+        for cam, st, ev, fit in zip(cameras, states, evidence, fits):
+            self._update(cam.name, st, ev, fit)
 
     def _due(self, cameras: tuple[CameraView, ...], stamp: float) -> list[CameraView]:
         """The cameras to observe at this sync tick: those last observed at least `interval` ago (or after a
@@ -133,32 +136,55 @@ class CameraHealth:
                        "state": st.state, "pairs": len(st.u), "match_rate": st.match_rate}
                 for name, st in sorted(self.cameras.items())}
 
-    def _update(self, name: str, st: CameraHealthState) -> None:
-        s = self.s
-        tracks = len(np.unique(st.track))
+    def _evidence(self, st: CameraHealthState) -> Evidence:
+        """What the camera's kept pairs allow: a fit (`enough` of them, or an excluded camera's `rescue`) and a
+        judgement of the applied extrinsic."""
+        s, tracks = self.s, len(np.unique(st.track))
         enough = len(st.u) >= s.min_pairs and tracks >= s.min_tracks
         judged = len(st.u) >= EXCLUDE_PAIRS and tracks >= EXCLUDE_TRACKS   # no free parameter to fit the noise
-        rescue = s.fit_excluded and st.state == EXCLUDED and judged
-        if enough or rescue:
-            fit = fit_rotation(st.u, st.v, st.noise * s.fit_sigma, st.candidate)
+        return Evidence(enough, judged, s.fit_excluded and st.state == EXCLUDED and judged)
+
+    def _fits(self, states: list[CameraHealthState | None]) -> list[np.ndarray | None]:
+        """The fitted rotation of each given camera's pairs from its candidate (None for None), one batched IRLS
+        per pair count."""
+        out: list[np.ndarray | None] = [None] * len(states)
+        for n in {len(st.u) for st in states if st is not None}:
+            idx = [k for k, st in enumerate(states) if st is not None and len(st.u) == n]
+            group = [states[k] for k in idx]
+            R = fit_rotations(np.stack([st.u for st in group]), np.stack([st.v for st in group]),
+                              np.stack([st.noise for st in group]) * self.s.fit_sigma,
+                              np.stack([st.candidate for st in group]))
+            for k, r in zip(idx, R):
+                out[k] = r
+        return out
+
+    def _update(self, name: str, st: CameraHealthState, ev: Evidence, fit: np.ndarray | None) -> None:
+        """Take the fit (None: none was made), judge the applied extrinsic and set the state."""
+        s = self.s
+        if fit is not None:
             angle = np.degrees(rotation_angle(fit))
             if angle <= s.max_correction_deg:
                 if rotation_angle(fit.T @ st.candidate) * st.focal > s.bin_px / 2:
                     st.votes = []                                # taken at another candidate
                 st.candidate = fit
-                accept = (enough and self._accept(fit, st)) or (rescue and _median_sigma(fit, st) <= s.fit_sigma)
-                st.correction = fit if angle >= s.min_correction_deg and accept else np.eye(3)
+                apply = angle >= s.min_correction_deg and self._takes(fit, st, ev)   # else identity: no checks
+                st.correction = fit if apply else np.eye(3)
         residual = _ray_residuals(st.correction, st.u, st.v)                   # of the kept pairs (rad)
         st.reprojection_px = float(np.median(residual) * st.focal) if len(st.u) else float("nan")
         new = st.state
-        if (judged and np.median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
+        if (ev.judged and np.median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
             new = EXCLUDED
-        elif enough or rescue or st.state != EXCLUDED:
+        elif ev.fit or st.state != EXCLUDED:
             new = OK if rotation_angle(st.correction) == 0.0 else CORRECTING
         if new != st.state:
             self.changes.append((name, st.state, new))
             self.transitions[(name, new)] += 1
             st.state = new
+
+    def _takes(self, fit: np.ndarray, st: CameraHealthState, ev: Evidence) -> bool:
+        """Whether a fit large enough to apply is applied: accepted on `enough` pairs, or rescuing an excluded
+        camera because it explains its pairs."""
+        return (ev.enough and self._accept(fit, st)) or (ev.rescue and _median_sigma(fit, st) <= self.s.fit_sigma)
 
     def _accept(self, fit: np.ndarray, st: CameraHealthState) -> bool:
         """Whether to apply a fit. It must explain the pairs (median normalised residual <= fit_sigma). A first
@@ -216,12 +242,32 @@ def fit_rotation(u: np.ndarray, v: np.ndarray, scale: float | np.ndarray, start:
                  iterations: int = 6) -> np.ndarray:
     """Rotation R minimising sum rho(|R u - v| / scale) (Cauchy rho; rays as unit vectors; `scale` per pair or
     one for all), by IRLS from `start`; each step is the weighted Wahba problem, solved by an SVD."""
-    R, scale2, vt = start, scale ** 2, v.T
+    scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (len(u),))
+    return fit_rotations(u[None], v[None], scale[None], start[None], iterations)[0]
+
+
+def fit_rotations(u: np.ndarray, v: np.ndarray, scale: np.ndarray, start: np.ndarray,
+                  iterations: int = 6) -> np.ndarray:
+    """`fit_rotation` of C pair sets of one size at once: u, v (C, n, 3), scale (C, n), start (C, 3, 3)."""
+    R, scale2, vt = start, scale ** 2, np.swapaxes(v, 1, 2)
     for _ in range(iterations):
-        r = np.linalg.norm(u @ R.T - v, axis=1) / scale
-        U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))) @ u)
-        R = (U * [1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
+        r = np.linalg.norm(u @ np.swapaxes(R, 1, 2) - v, axis=2) / scale
+        U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))[:, None, :]) @ u)
+        last = np.linalg.det(U) * np.linalg.det(Vt)
+        R = (U * np.stack([np.ones_like(last), np.ones_like(last), last], axis=1)[:, None, :]) @ Vt
     return R
+
+
+class Evidence(NamedTuple):
+    """What a camera's kept pairs allow at one observation (`CameraHealth._evidence`)."""
+
+    enough: bool        # min_pairs of min_tracks: a correction may be fitted and accepted
+    judged: bool        # EXCLUDE_PAIRS of EXCLUDE_TRACKS: the applied extrinsic is judged
+    rescue: bool        # an excluded camera, judged: fitted and taken if the fit explains its pairs
+
+    @property
+    def fit(self) -> bool:
+        return self.enough or self.rescue
 
 
 class Pairs(NamedTuple):

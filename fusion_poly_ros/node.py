@@ -17,6 +17,7 @@ from fusion_poly_ros.threads import single_thread_env
 single_thread_env()     # one BLAS thread (an explicit setting wins); must run before numpy loads
 
 import inspect  # noqa: E402
+import signal  # noqa: E402
 import sys  # noqa: E402  (imports after the environment set-up above)
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -35,6 +36,7 @@ from rclpy.exceptions import InvalidHandle  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import CameraInfo, PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
@@ -63,6 +65,7 @@ from fusion_poly_ros.pipeline import Pipeline, TrackedTick, decode_error_key, lo
 
 NODE_NAME = "fusion_poly"
 CALIBRATION_DEPTH = 5           # history of the camera_info and extrinsics subscriptions
+STOP_POLL = 0.1                 # s: the spin loop looks at the stop flag at least this often
 
 
 # what rclpy reads to decide that a subscription callback takes (message, message info)
@@ -444,17 +447,23 @@ def _qos(reliability: str, durability: str, depth: int) -> Any:
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console script `fusion_poly_node`: spin the node until Ctrl-C or SIGTERM, in two threads (inputs and ticks
-    in one, /diagnostics in the other)."""
-    rclpy.init(args=args)
+    in one, /diagnostics in the other). The signals only set a flag that the spin loop checks: rclpy's own
+    handlers shut the context down from another thread, which races with the executor building its next wait
+    set (an RCLError at exit, 1 run in ~15 under load)."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
     node, executor = None, MultiThreadedExecutor(num_threads=2)
     try:
         node = FusionPolyNode()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=STOP_POLL)
     except (SettingsError, ConfigError) as exc:
         print(f"fusion_poly_node: error: {exc}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
         executor.shutdown()

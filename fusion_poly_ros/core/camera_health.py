@@ -24,14 +24,14 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from .assignment import match_image_boxes
 from .config import HealthSettings
 from .geometry import corners
-from .projection import camera_points, project_into
+from .projection import project_into
 from .types import CameraView
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
@@ -100,9 +100,8 @@ class CameraHealth:
         shifted = np.repeat(boxes[None], len(cameras), axis=0)       # each camera sees the boxes at its stamp
         shifted[:, :, :2] += velocity[None] * (np.array([c.stamp for c in cameras]) - stamp)[:, None, None]
         proj, valid = project_into(shifted, [corrected_view(c, st.candidate) for c, st in zip(cameras, states)])
-        for k, (cam, st) in enumerate(zip(cameras, states)):
-            past = np.concatenate([np.zeros((0, 2))] + st.votes)
-            p = camera_pairs(cam, shifted[k], labels, proj[k], valid[k], self.s, past)
+        pairs = camera_pairs(cameras, shifted, labels, proj, valid, self.s, [st.votes for st in states])
+        for st, p in zip(states, pairs):
             st.seen = (st.seen + [(p.expected, len(p.u))])[-self.s.rate_ticks:]
             st.votes = (st.votes + [p.votes])[-self.s.rate_ticks:]
             if len(p.u):
@@ -170,9 +169,9 @@ class CameraHealth:
                 apply = angle >= s.min_correction_deg and self._takes(fit, st, ev)   # else identity: no checks
                 st.correction = fit if apply else np.eye(3)
         residual = _ray_residuals(st.correction, st.u, st.v)                   # of the kept pairs (rad)
-        st.reprojection_px = float(np.median(residual) * st.focal) if len(st.u) else float("nan")
+        st.reprojection_px = float(_median(residual) * st.focal) if len(st.u) else float("nan")
         new = st.state
-        if (ev.judged and np.median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
+        if (ev.judged and _median(residual / st.noise) > s.exclude_sigma) or st.match_rate < s.min_match_rate:
             new = EXCLUDED
         elif ev.fit or st.state != EXCLUDED:
             new = OK if rotation_angle(st.correction) == 0.0 else CORRECTING
@@ -218,17 +217,33 @@ def _median_sigma(R: np.ndarray, st: CameraHealthState) -> float:
 
 def _median_residual(R: np.ndarray, u: np.ndarray, v: np.ndarray, noise: np.ndarray) -> float:
     """Median of |R u - v| / noise over pairs."""
-    return float(np.median(_ray_residuals(R, u, v) / noise))
+    return float(_median(_ray_residuals(R, u, v) / noise))
+
+
+def _median(x: np.ndarray) -> float:
+    """np.median of a 1-D array, the same value without its overhead (NaN when x holds one)."""
+    if not len(x):
+        return float("nan")
+    k, odd = len(x) // 2, len(x) % 2
+    part = np.partition(x, [k, -1] if odd else [k - 1, k, -1])
+    if np.isnan(part[-1]):
+        return float("nan")
+    return float(part[k] if odd else (part[k - 1] + part[k]) / 2)
 
 
 def _ray_residuals(R: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """|R u - v| per pair (rad)."""
-    return np.linalg.norm(u @ R.T - v, axis=1)
+    return _norms(u @ R.T - v)
+
+
+def _norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms over the last axis (of length 3): np.linalg.norm's sum, in its order, written out."""
+    return np.sqrt(x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1] + x[..., 2] * x[..., 2])
 
 
 def rotation_angle(R: np.ndarray) -> float:
     """Angle (rad) of a rotation matrix."""
-    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    return float(np.arccos(min(max((R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0, -1.0), 1.0)))
 
 
 def corrected_view(cam: CameraView, R: np.ndarray) -> CameraView:
@@ -251,10 +266,10 @@ def fit_rotations(u: np.ndarray, v: np.ndarray, scale: np.ndarray, start: np.nda
     """`fit_rotation` of C pair sets of one size at once: u, v (C, n, 3), scale (C, n), start (C, 3, 3)."""
     R, scale2, vt = start, scale ** 2, np.swapaxes(v, 1, 2)
     for _ in range(iterations):
-        r = np.linalg.norm(u @ np.swapaxes(R, 1, 2) - v, axis=2) / scale
+        r = _norms(u @ np.swapaxes(R, 1, 2) - v) / scale
         U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))[:, None, :]) @ u)
-        last = np.linalg.det(U) * np.linalg.det(Vt)
-        R = (U * np.stack([np.ones_like(last), np.ones_like(last), last], axis=1)[:, None, :]) @ Vt
+        U[:, :, 2] *= (np.linalg.det(U) * np.linalg.det(Vt))[:, None]       # a rotation, not a reflection
+        R = U @ Vt
     return R
 
 
@@ -287,88 +302,130 @@ class Pairs(NamedTuple):
                    np.zeros((0, 2)) if votes is None else votes)
 
 
-def camera_pairs(cam: CameraView, boxes: np.ndarray, labels: np.ndarray, proj: np.ndarray, valid: np.ndarray,
-                 s: HealthSettings, past_votes: np.ndarray) -> Pairs:
-    """The matched (track, detection) pairs of one camera, given the boxes' projections (proj, valid) with the
-    camera's candidate correction, and how many tracks project fully inside its image; boxes and detections
-    cut by the image border are left out (their centres are biased). The coarse offset is voted by this tick's
-    candidates and `past_votes` (a camera that sees one object per tick still finds it)."""
-    dets = cam.dets
-    if not len(boxes):
-        return Pairs.empty()
-    size = np.array([cam.width, cam.height], dtype=np.float64)
-    valid = valid & ~_touches_border(proj, size)
-    if not len(dets):
-        return Pairs.empty(int(valid.sum()))
-    keep_det = ~_touches_border(dets.boxes, size)
-    votes = offset_votes(proj[valid], labels[valid], dets.boxes[keep_det], dets.label[keep_det], s)
-    offset = coarse_offset(np.concatenate([past_votes, votes]), s)
-    shifted = proj + np.r_[offset, offset]
+class PaddedDets(NamedTuple):
+    """The cameras' 2D detections padded to one count D: boxes (C, D, 4), label (C, D) and `keep` (C, D), the
+    real boxes not cut by the image border."""
+
+    boxes: np.ndarray
+    label: np.ndarray
+    keep: np.ndarray
+
+    @classmethod
+    def of(cls, cameras: Sequence[CameraView], size: np.ndarray) -> "PaddedDets":
+        """Padded detections of `cameras`, image sizes (C, 2)."""
+        count = [len(c.dets) for c in cameras]
+        boxes, label = np.zeros((len(cameras), max(count), 4)), np.full((len(cameras), max(count)), -1, np.int64)
+        real = np.arange(max(count))[None, :] < np.array(count)[:, None]
+        for k, cam in enumerate(cameras):
+            boxes[k, :count[k]], label[k, :count[k]] = cam.dets.boxes, cam.dets.label
+        return cls(boxes, label, real & ~_touches_border(boxes, size[:, None]))
+
+
+def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.ndarray, proj: np.ndarray,
+                 valid: np.ndarray, s: HealthSettings, past_votes: Sequence[list[np.ndarray]]) -> list[Pairs]:
+    """Per camera, the matched (track, detection) pairs, given the boxes (C, N, 7) at the cameras' stamps and
+    their projections (proj, valid) with the cameras' candidate corrections, and how many tracks project
+    fully inside its image; boxes and detections cut by the image border are left out (their centres are
+    biased). A camera's coarse offset is voted by this tick's candidates and its `past_votes` (a camera that
+    sees one object per tick still finds it)."""
+    if not boxes.shape[1] or not len(cameras):
+        return [Pairs.empty() for _ in cameras]
+    size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64)
+    valid = valid & ~_touches_border(proj, size[:, None])
+    expected = valid.sum(axis=1)
+    dets = PaddedDets.of(cameras, size)
+    votes, voter = offset_votes(proj, valid, labels, dets, s)
+    mine = [votes[voter == k] for k in range(len(cameras))]
+    offset = coarse_offsets([list(past) + [v] for past, v in zip(past_votes, mine)], s)
+    shifted = proj + np.concatenate([offset, offset], axis=1)[:, None, :]
     limit = 1.0 - s.match_iou
-    rows, cols = match_image_boxes(shifted, valid, labels, np.full(len(boxes), limit), dets.boxes,
-                                   dets.label, np.where(keep_det, limit, -1.0))
-    if not len(rows):
-        return Pairs.empty(int(valid.sum()), votes)
-    centre, ok = _stated_centres(cam, boxes[rows])
-    b = dets.boxes[cols]
+    matches = []
+    for k, cam in enumerate(cameras):
+        rows, cols = (match_image_boxes(shifted[k], valid[k], labels, np.full(len(labels), limit), cam.dets.boxes,
+                                        cam.dets.label, np.where(dets.keep[k, :len(cam.dets)], limit, -1.0))
+                      if len(cam.dets) else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
+        matches.append((rows, cols))
+    return _matched_pairs(cameras, boxes, matches, expected, mine, s)
+
+
+def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, matches: list[tuple[np.ndarray, np.ndarray]],
+                   expected: np.ndarray, votes: list[np.ndarray], s: HealthSettings) -> list[Pairs]:
+    """The Pairs of every camera's matched (rows, cols): rays through the centres of the box's stated projection
+    and of the detection, and the pair's noise; pairs with a corner behind the camera are left out."""
+    cam = np.concatenate([np.full(len(r), k) for k, (r, _) in enumerate(matches)])
+    rows = np.concatenate([r for r, _ in matches])
+    b = np.concatenate([c.dets.boxes[j] for c, (_, j) in zip(cameras, matches)])
+    K = np.array([c.K for c in cameras])
+    centre, ok = _stated_centres(boxes[cam, rows], np.array([c.world_to_cam for c in cameras])[cam], K[cam])
     det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2
     extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
-    noise = (s.noise_px + s.noise_rel * extent) / float(cam.K[0, 0])
-    Kinv = np.linalg.inv(cam.K)
-    return Pairs(_rays(centre[ok], Kinv), _rays(det_centre[ok], Kinv), noise[ok], rows[ok], int(valid.sum()),
-                 votes)
+    noise = (s.noise_px + s.noise_rel * extent) / K[cam, 0, 0]
+    Kinv = np.linalg.inv(K)
+    out = []
+    for k in range(len(cameras)):
+        sel = (cam == k) & ok
+        if not (cam == k).any():
+            out.append(Pairs.empty(int(expected[k]), votes[k]))
+            continue
+        out.append(Pairs(_rays(centre[sel], Kinv[k]), _rays(det_centre[sel], Kinv[k]), noise[sel], rows[sel],
+                         int(expected[k]), votes[k]))
+    return out
 
 
-def offset_votes(proj: np.ndarray, labels: np.ndarray, dets: np.ndarray, det_labels: np.ndarray,
-                 s: HealthSettings) -> np.ndarray:
-    """(K, 2) centre differences (detection minus projection) of the same-class pairs of similar height
-    within `search_px`."""
-    if not len(proj) or not len(dets):
-        return np.zeros((0, 2))
-    cp = np.stack([proj[:, 0] + proj[:, 2], proj[:, 1] + proj[:, 3]], axis=1) / 2
-    cd = np.stack([dets[:, 0] + dets[:, 2], dets[:, 1] + dets[:, 3]], axis=1) / 2
-    hp, hd = proj[:, 3] - proj[:, 1], dets[:, 3] - dets[:, 1]
-    ratio = hd[None, :] / np.maximum(hp[:, None], 1e-6)
-    diff = cd[None, :, :] - cp[:, None, :]                                  # (P, D, 2)
-    ok = (labels[:, None] == det_labels[None, :]) & (ratio > 0.6) & (ratio < 1.6) & \
-         (np.abs(diff) < s.search_px).all(axis=2)
-    return diff[ok]
+def offset_votes(proj: np.ndarray, valid: np.ndarray, labels: np.ndarray, dets: PaddedDets,
+                 s: HealthSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 2) centre differences (detection minus projection) of the same-class pairs of similar height within
+    `search_px`, of valid projections (C, N, 4) and kept detections, and the (K,) camera of each (votes ordered
+    by camera, projection, detection)."""
+    cam, row = np.nonzero(valid)
+    p, d = proj[cam, row], dets.boxes[cam]                                       # (V, 4), (V, D, 4)
+    cp = np.stack([p[:, 0] + p[:, 2], p[:, 1] + p[:, 3]], axis=1) / 2
+    cd = np.stack([d[..., 0] + d[..., 2], d[..., 1] + d[..., 3]], axis=-1) / 2
+    ratio = (d[..., 3] - d[..., 1]) / np.maximum(p[:, 3] - p[:, 1], 1e-6)[:, None]
+    diff = cd - cp[:, None, :]                                                   # (V, D, 2)
+    ok = dets.keep[cam] & (labels[row][:, None] == dets.label[cam]) & (ratio > 0.6) & (ratio < 1.6) & \
+        (np.abs(diff) < s.search_px).all(axis=2)
+    return diff[ok], cam[np.nonzero(ok)[0]]
 
 
-def coarse_offset(d: np.ndarray, s: HealthSettings) -> np.ndarray:
-    """(2,) pixel offset most votes `d` (K, 2) agree on: bins of `bin_px` within `search_px`, the best 3 x 3
-    block of bins, refined to the mean vote inside it. Zero without at least 3 agreeing votes."""
-    if len(d) < 3:
-        return np.zeros(2)
+def coarse_offsets(votes: Sequence[list[np.ndarray]], s: HealthSettings) -> np.ndarray:
+    """(C, 2) pixel offset most of each camera's votes (its list of (K, 2) arrays) agree on: bins of `bin_px`
+    within `search_px`, the best 3 x 3 block of bins, refined to the mean vote inside it. Zero without at least
+    3 agreeing votes."""
+    C = len(votes)
+    d = np.concatenate([np.zeros((0, 2))] + [v for vs in votes for v in vs])
+    cam = np.repeat(np.arange(C), [sum(len(v) for v in vs) for vs in votes])
     n = int(np.ceil(s.search_px / s.bin_px))
-    idx = np.clip(np.floor(d / s.bin_px).astype(int) + n, 0, 2 * n - 1)
+    idx = np.clip(np.floor(d / s.bin_px).astype(int) + n, 0, 2 * n - 1) + 1
     side = 2 * n + 2
-    votes = np.bincount((idx[:, 0] + 1) * side + idx[:, 1] + 1, minlength=side * side).reshape(side, side)
+    grid = np.bincount((cam * side + idx[:, 0]) * side + idx[:, 1], minlength=C * side * side)
     ring = np.arange(-1, side + 1) % side               # block[i, j]: the votes of bins i-1..i+1, j-1..j+1 (cyclic)
-    rows = votes[ring]
-    rows = rows[:-2] + rows[1:-1] + rows[2:]
-    cols = rows[:, ring]
-    block = cols[:, :-2] + cols[:, 1:-1] + cols[:, 2:]
-    bx, by = np.unravel_index(np.argmax(block), block.shape)
-    inside = (np.abs(idx[:, 0] + 1 - bx) <= 1) & (np.abs(idx[:, 1] + 1 - by) <= 1)
-    if inside.sum() < 3:
-        return np.zeros(2)
-    return d[inside].mean(axis=0)
+    rows = grid.reshape(C, side, side)[:, ring]
+    rows = rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]
+    cols = rows[:, :, ring]
+    block = (cols[:, :, :-2] + cols[:, :, 1:-1] + cols[:, :, 2:]).reshape(C, -1)
+    bx, by = np.divmod(np.argmax(block, axis=1), side)
+    inside = (np.abs(idx[:, 0] - bx[cam]) <= 1) & (np.abs(idx[:, 1] - by[cam]) <= 1)
+    count = np.bincount(cam[inside], minlength=C)
+    total = np.stack([np.bincount(cam[inside], d[inside, i], minlength=C) for i in (0, 1)], axis=1)
+    agree = (np.bincount(cam, minlength=C) >= 3) & (count >= 3)
+    return np.where(agree[:, None], total / np.maximum(count, 1)[:, None], 0.0)   # the mean, summed in order
 
 
 def _touches_border(boxes: np.ndarray, size: np.ndarray, margin: float = 2.0) -> np.ndarray:
-    return ((boxes[:, :2] <= margin) | (boxes[:, 2:] >= size - margin)).any(axis=1)
+    return ((boxes[..., :2] <= margin) | (boxes[..., 2:] >= size - margin)).any(axis=-1)
 
 
-def _stated_centres(cam: CameraView, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres (K, 2) of the unclipped projections with the stated extrinsic; ok where every corner is in front."""
-    pc = camera_points(corners(boxes), cam.world_to_cam)                     # (K, 8, 3)
+def _stated_centres(boxes: np.ndarray, world_to_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (M, 2) of the unclipped projections of boxes (M, 7), each into its camera (world_to_cam
+    (M, 4, 4), K (M, 3, 3)) with the stated extrinsic; ok where every corner is in front."""
+    pc = corners(boxes) @ np.swapaxes(world_to_cam[:, :3, :3], 1, 2) + world_to_cam[:, None, :3, 3]   # (M, 8, 3)
     ok = (pc[..., 2] > 0.1).all(axis=1)
-    pix = pc @ cam.K.T
+    pix = pc @ np.swapaxes(K, 1, 2)
     uv = pix[..., :2] / np.maximum(pix[..., 2:], 1e-6)
     return (uv.min(axis=1) + uv.max(axis=1)) / 2, ok
 
 
 def _rays(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
     r = np.column_stack([pixels, np.ones(len(pixels))]) @ Kinv.T
-    return r / np.linalg.norm(r, axis=1, keepdims=True)
+    return r / _norms(r)[:, None]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from scipy.special import gammaincinv
@@ -25,6 +26,7 @@ from scipy.special import gammaincinv
 from . import motion
 from .gaam import clipped_bounds
 from .geometry import corners
+from .projection import camera_arrays
 from .types import CameraView
 
 _COORD = np.array([0, 1, 0, 1])                       # u or v of each bound x1, y1, x2, y2
@@ -36,6 +38,8 @@ FREE_COLUMNS: dict[str, np.ndarray] = {
     "CTRA": np.array([0, 1, 2, 6, 7]),
     "BICYCLE": np.array([0, 1, 2, 6, 7]),
 }
+# the other state columns (they keep their values), per motion model
+_FROZEN = {model: np.setdiff1d(np.arange(motion.STATE_DIM[model]), free) for model, free in FREE_COLUMNS.items()}
 # speed column of the heading models (the velocity is speed times (cos yaw, sin yaw))
 _SPEED = {"CTRV": 6, "CTRA": 6, "BICYCLE": 6}
 
@@ -70,9 +74,7 @@ class RowViews:
     @classmethod
     def stack(cls, cameras: tuple[CameraView, ...], index: np.ndarray, dt: np.ndarray) -> "RowViews":
         """Row i seen by cameras[index[i]], dt[i] after the states."""
-        K = np.array([np.asarray(c.K, dtype=np.float64) for c in cameras]).reshape(-1, 3, 3)
-        T = np.array([np.asarray(c.world_to_cam, dtype=np.float64) for c in cameras]).reshape(-1, 4, 4)
-        size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64).reshape(-1, 2)
+        K, T, size = camera_arrays(cameras)
         return cls(K[index], T[index], size[index], np.asarray(dt, dtype=np.float64))
 
     def subset(self, rows) -> "RowViews":
@@ -108,18 +110,37 @@ def predicted_bounds_rows(model: str, X: np.ndarray, views: RowViews) -> tuple[n
     than at a crossing of the border), and their Jacobians d bounds / d state (n, 4, d): position and velocity
     from GAAM's clipped-bounds derivative, size and yaw (for the innovation covariance only) from the bound's
     corner."""
-    n, d = X.shape
-    boxes, vel = motion.to_output(model, X)
+    bounds = box_bounds_rows(*motion.to_output(model, X), views)
+    return bounds.box, bounds.ok, _state_jacobian(model, X, views.dt, bounds)
+
+
+class Bounds(NamedTuple):
+    """Image bounds of boxes in their rows' cameras and their derivatives (`box_bounds_rows`)."""
+
+    box: np.ndarray                 # (n, 4) x1, y1, x2, y2
+    ok: np.ndarray                  # (n, 4) bool: measurable
+    dcentre: np.ndarray             # (n, 4, 3) d bound / d box centre (0 where not ok)
+    dshape: np.ndarray              # (n, 4, 4) d bound / d (w, l, h, yaw) (0 where not ok)
+
+    def subset(self, rows) -> "Bounds":
+        """The bounds of `rows` (an index or a mask)."""
+        return Bounds(*(a[rows] for a in self))
+
+
+def box_bounds_rows(boxes: np.ndarray, vel: np.ndarray, views: RowViews) -> Bounds:
+    """`predicted_bounds_rows`' geometry for boxes (n, 7) moving at velocities vel (n, 2), whatever their motion
+    model: the bounds, their measurability and their derivatives by the box centre and by its shape."""
+    n = len(boxes)
     centre = boxes[:, :3].copy()
     centre[:, :2] += vel * views.dt[:, None]
     K, T = views.K, views.world_to_cam
     pinhole = np.all(K[:, 2] == [0.0, 0.0, 1.0], axis=1)
     if n == 0 or not pinhole.all():
-        box, ok, H = np.full((n, 4), -1.0), np.zeros((n, 4), dtype=bool), np.zeros((n, 4, d))
-        if n == 0 or not pinhole.any():
-            return box, ok, H
-        box[pinhole], ok[pinhole], H[pinhole] = predicted_bounds_rows(model, X[pinhole], views.subset(pinhole))
-        return box, ok, H
+        out = Bounds(np.full((n, 4), -1.0), np.zeros((n, 4), dtype=bool), np.zeros((n, 4, 3)), np.zeros((n, 4, 4)))
+        if n and pinhole.any():
+            for whole, part in zip(out, box_bounds_rows(boxes[pinhole], vel[pinhole], views.subset(pinhole))):
+                whole[pinhole] = part
+        return out
     KR = K @ T[:, :3, :3]                                                        # (n, 3, 3)
     local = corners(boxes) - boxes[:, None, :3]                                  # (n, 8, 3)
     offset = np.einsum("nij,nj->ni", KR, centre) + np.einsum("nij,nj->ni", K, T[:, :3, 3])
@@ -131,21 +152,26 @@ def predicted_bounds_rows(model: str, X: np.ndarray, views: RowViews) -> tuple[n
     corner_value = uv[np.arange(n)[:, None], _COORD, at]
     ok = valid[:, None] & (np.abs(box - corner_value) <= 1e-6 * (1.0 + np.abs(box)))
     ok &= np.isfinite(box) & np.isfinite(dcentre).all(axis=2)
-    H = np.where(ok[..., None], dcentre, 0.0) @ _centre_jacobian(model, X, views.dt)
-    moves = _corner_moves(boxes, local)                                          # (n, 8, 3, 4): w, l, h, yaw
-    shape = np.einsum("nbk,nbkp->nbp", np.where(ok[..., None], dcentre, 0.0), moves[np.arange(n)[:, None], at])
-    H[:, :, [3, 4, 5, motion.YAW_INDEX[model]]] += shape
-    return box, ok, H
+    dcentre = np.where(ok[..., None], dcentre, 0.0)
+    moves = _corner_moves(boxes, local[np.arange(n)[:, None], at])              # (n, 4, 3, 4): w, l, h, yaw
+    return Bounds(box, ok, dcentre, np.einsum("nbk,nbkp->nbp", dcentre, moves))
+
+
+def _state_jacobian(model: str, X: np.ndarray, dt: np.ndarray, bounds: Bounds) -> np.ndarray:
+    """d bounds / d state (n, 4, d) of states X (n, d) whose boxes have `bounds`, dt (n,) after the states."""
+    H = bounds.dcentre @ _centre_jacobian(model, X, dt)
+    H[:, :, [3, 4, 5, motion.YAW_INDEX[model]]] += bounds.dshape
+    return H
 
 
 def _corner_moves(boxes: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """d corner / d (w, l, h, yaw) of every corner, (n, 8, 3, 4), from the corners' offsets `local` (n, 8, 3)."""
+    """d corner / d (w, l, h, yaw), (n, k, 3, 4), of k corners of each box from their offsets `local` (n, k, 3)."""
     c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
     axes = np.zeros((len(boxes), 3, 3))                                          # box y (w), x (l), z (h) axes
     axes[:, 0, :2] = np.stack([-s, c], axis=1)
     axes[:, 1, :2] = np.stack([c, s], axis=1)
     axes[:, 2, 2] = 1.0
-    along = np.einsum("nkj,naj->nka", local, axes) / boxes[:, None, 3:6]       # (n, 8, 3) offset / size
+    along = np.einsum("nkj,naj->nka", local, axes) / boxes[:, None, 3:6]       # (n, k, 3) offset / size
     out = np.zeros(local.shape + (4,))
     out[..., :3] = np.einsum("nka,naj->nkja", along, axes)
     out[..., 0, 3], out[..., 1, 3] = -local[..., 1], local[..., 0]               # z x offset
@@ -191,10 +217,13 @@ def image_update(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, de
 
 
 def image_update_rows(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, det: np.ndarray,
-                      views: RowViews, settings: CameraUpdateSettings) -> UpdateResult:
-    """`image_update` with each row in its own camera (views row i), all rows in one batch."""
+                      views: RowViews, settings: CameraUpdateSettings, bounds: Bounds | None = None) -> UpdateResult:
+    """`image_update` with each row in its own camera (views row i), all rows in one batch; `bounds`: the
+    rows' `box_bounds_rows` when the caller has them (e.g. for several motion models at once)."""
     n, d = X.shape
-    pred, measurable, H = predicted_bounds_rows(model, X, views)
+    if bounds is None:
+        bounds = box_bounds_rows(*motion.to_output(model, X), views)
+    pred, measurable, H = bounds.box, bounds.ok, _state_jacobian(model, X, views.dt, bounds)
     use = measured_bounds(pred, det, views.size, settings.border_margin) & measurable
     count = use.sum(axis=1)
     unmeasured = count == 0
@@ -204,12 +233,11 @@ def image_update_rows(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarra
     PHt = P @ np.swapaxes(H, 1, 2)                                               # (n, d, 4)
     S = H @ PHt
     S[:, np.arange(4), np.arange(4)] += R
-    Sinv_y = np.linalg.solve(S, y[..., None])[..., 0]
-    dist2 = np.einsum("ni,ni->n", y, Sinv_y)
+    solved = np.linalg.solve(S, np.concatenate([y[..., None], np.swapaxes(PHt, 1, 2)], axis=2))   # S^-1 [y, H P]
+    dist2 = np.einsum("ni,ni->n", y, solved[..., 0])
     ok = ~unmeasured & (dist2 <= _gate_table(settings.gate_probability)[count])
-    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)           # P H^T S^-1 (S symmetric)
-    frozen = np.setdiff1d(np.arange(d), FREE_COLUMNS[model])
-    K[:, frozen] = 0.0
+    K = np.swapaxes(solved[..., 1:], 1, 2)                                       # P H^T S^-1 (S symmetric)
+    K[:, _FROZEN[model]] = 0.0
     K[~ok] = 0.0
     IKH = np.eye(d) - K @ H
     X_post = X + np.einsum("nij,nj->ni", K, y)

@@ -62,11 +62,26 @@ def match_2d(track_boxes: np.ndarray, track_label: np.ndarray, track_velocity: n
     """Stage 3 and async ticks: project tracks into each camera (at its own stamp) and match by 2D IoU."""
     if len(track_boxes) == 0 or not cameras:
         return CameraMatches.empty()
+    projected = project_tracks(track_boxes, track_velocity, cameras, stamp, time_shift, integer)
+    return match_projected(projected, track_label, dets2d, limit, stats)
+
+
+def project_tracks(track_boxes: np.ndarray, track_velocity: np.ndarray, cameras: tuple[CameraView, ...],
+                   stamp: float, time_shift: bool, integer: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The tracks' image boxes (C, N, 4) and validity (C, N) in each camera, with time_shift at the camera's own
+    stamp (the box moved by its velocity times camera stamp - `stamp`)."""
     boxes = track_boxes
     if time_shift:                                      # (C, N, 7): each camera sees the tracks at its stamp
         boxes = np.repeat(track_boxes[None], len(cameras), axis=0)
         boxes[:, :, :2] += track_velocity * np.array([cam.stamp - stamp for cam in cameras])[:, None, None]
-    box2d, valid = project_into(boxes, cameras, integer)
+    return project_into(boxes, cameras, integer)
+
+
+def match_projected(projected: tuple[np.ndarray, np.ndarray], track_label: np.ndarray,
+                    dets2d: tuple[Detections2D, ...], limit: np.ndarray,
+                    stats: Counter | None = None) -> CameraMatches:
+    """`match_2d` of tracks already projected (`project_tracks`) into the cameras of `dets2d`."""
+    box2d, valid = projected
     out = []
     for c, d2 in enumerate(dets2d):
         if len(d2) == 0:

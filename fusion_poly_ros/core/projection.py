@@ -115,12 +115,19 @@ def project_boxes_multi(boxes: np.ndarray, K: np.ndarray, world_to_cam: np.ndarr
     return out, valid
 
 
+def camera_arrays(cameras: Sequence[CameraView]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cameras' intrinsics K (C, 3, 3), world -> camera transforms (C, 4, 4) and image sizes (C, 2) =
+    (width, height), as float64 arrays."""
+    K = np.array([c.K for c in cameras], dtype=np.float64).reshape(-1, 3, 3)
+    T = np.array([c.world_to_cam for c in cameras], dtype=np.float64).reshape(-1, 4, 4)
+    size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64).reshape(-1, 2)
+    return K, T, size
+
+
 def project_into(boxes: np.ndarray, cameras: Sequence[CameraView], integer: bool = False):
     """`project_boxes_multi` into the given cameras: boxes (N, 7), or (C, N, 7) per camera."""
-    return project_boxes_multi(boxes, np.array([c.K for c in cameras]).reshape(-1, 3, 3),
-                               np.array([c.world_to_cam for c in cameras]).reshape(-1, 4, 4),
-                               np.array([c.width for c in cameras], dtype=np.float64),
-                               np.array([c.height for c in cameras], dtype=np.float64), integer)
+    K, T, size = camera_arrays(cameras)
+    return project_boxes_multi(boxes, K, T, size[:, 0], size[:, 1], integer)
 
 
 def project_boxes(boxes: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, width: int, height: int,

@@ -9,8 +9,8 @@ import numpy as np
 
 from . import kernels, motion
 from .config import TrackerConfig
-from .facm import match_2d, match_3d
-from .camera_update import CameraUpdateSettings, RowViews, image_update_rows
+from .facm import match_3d, match_projected, project_tracks
+from .camera_update import CameraUpdateSettings, RowViews, box_bounds_rows, image_update_rows
 from .fate import Lifecycle
 from .gaam import refine
 from .kalman import kf_predict_cov, kf_update
@@ -245,10 +245,10 @@ class FusionPolyTracker:
         if self.cfg.switches.facm:
             n = len(self.tracks)
             dets2d, prior = tuple(c.dets for c in cameras), self._track_output(np.arange(n))
-            self._timed("async", self._stage_2d, tick, cameras, dets2d, prior, np.ones(n, dtype=bool),
-                        self.params.theta_async, False)
+            projected = self._timed("async", self._stage_2d, tick, cameras, dets2d, prior, np.ones(n, dtype=bool),
+                                    self.params.theta_async, False)
             if self.cfg.fate.camera_motion_update and n:
-                self._timed("camera_update", self._camera_motion_update, tick, cameras, dets2d, prior)
+                self._timed("camera_update", self._camera_motion_update, tick, cameras, dets2d, projected)
 
     def _stage_3d(self, dets: Detections3D, prior_boxes: np.ndarray, free: np.ndarray, limit: np.ndarray,
                   facm: bool):
@@ -259,16 +259,17 @@ class FusionPolyTracker:
         return rows, idx[cols]
 
     def _stage_2d(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray], free: np.ndarray,
-                  limit: np.ndarray, sync: bool) -> None:
+                  limit: np.ndarray, sync: bool) -> tuple[np.ndarray, np.ndarray] | None:
+        """Score matches of the `free` tracks' projections to the 2D detections; returns those projections
+        ((C, n, 4) boxes and validity; None without free tracks or cameras)."""
         idx = np.flatnonzero(free)
-        if not len(idx):
-            return
-        boxes, vel = prior[0][idx], prior[1][idx]
-        shift = self.cfg.association.camera_time_shift
-        m = match_2d(boxes, self.tracks.label[idx], vel, cameras, dets2d, tick.stamp, limit, shift,
-                     self.cfg.official.integer_pixels, self.stats)
+        if not len(idx) or not cameras:
+            return None
+        projected = project_tracks(prior[0][idx], prior[1][idx], cameras, tick.stamp,
+                                   self.cfg.association.camera_time_shift, self.cfg.official.integer_pixels)
+        m = match_projected(projected, self.tracks.label[idx], dets2d, limit, self.stats)
         if not len(m.track):
-            return
+            return projected
         local = np.unique(m.track)
         s2d = m.best_score(len(idx))[local]
         rows = idx[local]
@@ -277,6 +278,7 @@ class FusionPolyTracker:
         self._record_hit(rows, UpdateKind.CAMERA_SYNC if sync else UpdateKind.CAMERA_ASYNC)
         if not sync and not self.cfg.fate.camera_motion_update:
             self.stats["camera_motion_updates_skipped"] += len(rows)
+        return projected
 
     # ----------------------------------------------------------------- updates
     def _update_3d(self, rows: np.ndarray, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
@@ -294,15 +296,17 @@ class FusionPolyTracker:
         tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows], tr.covered[rows])
         self._record_hit(rows, kind)
 
-    def _camera_motion_update(self, tick: Tick, cameras, dets2d, prior: tuple[np.ndarray, np.ndarray]) -> None:
+    def _camera_motion_update(self, tick: Tick, cameras, dets2d, projected: tuple[np.ndarray, np.ndarray] | None
+                              ) -> None:
         """Async, with fate.camera_motion_update: the tracks' own 2D matches (every class under the cost limit
         fate.camera_match_limit on 1 - IoU2D, not the async score matches under theta_async) update position
         and velocity in the image plane, R = gamma C (camera_update.py). A track seen by several cameras takes
         them one after the other, in camera order; each round (every track's k-th camera) is one batch per
-        motion model."""
+        motion model. `projected`: every track's projection into `cameras` (the async stage's)."""
+        if projected is None:
+            return
         limit = np.full(len(CLASSES), self.cfg.fate.camera_match_limit)
-        m = match_2d(prior[0], self.tracks.label, prior[1], cameras, dets2d, tick.stamp, limit,
-                     self.cfg.association.camera_time_shift, self.cfg.official.integer_pixels)
+        m = match_projected(projected, self.tracks.label, dets2d, limit)
         if not len(m.track):
             return
         track = m.track
@@ -324,10 +328,11 @@ class FusionPolyTracker:
     def _image_update(self, rows: np.ndarray, views: RowViews, det: np.ndarray) -> None:
         """One batch of image-plane updates: tracks `rows` (distinct) by boxes `det` in their `views`."""
         tr = self.tracks
+        bounds = box_bounds_rows(*self._track_output(rows), views)      # one projection for every motion model
         for model, sel in self._model_groups(rows):
             rr, d = rows[sel], motion.STATE_DIM[model]
             res = image_update_rows(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel],
-                                    views.subset(sel), self._camera_noise)
+                                    views.subset(sel), self._camera_noise, bounds.subset(sel))
             tr.X[rr, :d] = res.X
             tr.P[rr, :d, :d] = res.P
             self.stats["camera_motion_updates"] += int(res.updated.sum())

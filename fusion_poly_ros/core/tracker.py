@@ -161,6 +161,7 @@ class FusionPolyTracker:
         tr.kind[:] = UpdateKind.PREDICTED
         tr.out_velocity[:] = np.nan
         if not len(tr):
+            self._prior = self._track_output(np.arange(0))
             return
         official = self.cfg.official.sync_covariance
         grow_cov = tick.sync or not official
@@ -172,7 +173,8 @@ class FusionPolyTracker:
             if grow_cov:
                 Q = self._noise[model][0][tr.label[idx]] * q_scale
                 tr.P[idx, :d, :d] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
-        tr.covered = self._track_coverage(cameras)
+        self._prior = self._track_output(np.arange(len(tr)))     # the predicted boxes, for the tick's matches
+        tr.covered = self._track_coverage(self._prior[0], cameras)
         tr.score = self.life.predict(tr.score, tr.label, tick.sync, self._e, tr.covered)
         tr.age += 1
         if tick.sync:
@@ -195,7 +197,7 @@ class FusionPolyTracker:
                        np.r_[np.ones(len(mix), bool), pure3d_covered], p.theta_fm, UpdateKind.LIDAR)]
             raw = [np.concatenate(raw)]
         free = np.ones(len(self.tracks), dtype=bool)
-        prior = self._track_output(np.arange(len(self.tracks)))   # unmatched tracks keep it through the stages
+        prior = self._prior                                        # unmatched tracks keep it through the stages
         self._lidar_box = np.full((len(self.tracks), 7), np.nan)  # per track: the raw 3D box that updated it
         births = []
         for stage, (d, s2d, cov, limit, kind) in enumerate(groups, start=1):
@@ -235,16 +237,16 @@ class FusionPolyTracker:
         idx = scale_nms_index(dets, p, self.cfg.association.nms_gate)
         return dets.subset(idx), covered[idx]
 
-    def _track_coverage(self, cameras: tuple[CameraView, ...]) -> np.ndarray:
-        """Which predicted tracks a tick camera could see (all of them with the coverage switch off)."""
+    def _track_coverage(self, boxes: np.ndarray, cameras: tuple[CameraView, ...]) -> np.ndarray:
+        """Which predicted tracks (their `boxes`) a tick camera could see (all with the coverage switch off)."""
         if not self.cfg.switches.coverage:
-            return np.ones(len(self.tracks), bool)
-        return covered(self._track_output(np.arange(len(self.tracks)))[0], cameras, self.cfg.official.integer_pixels)
+            return np.ones(len(boxes), bool)
+        return covered(boxes, cameras, self.cfg.official.integer_pixels)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches.facm:
             n = len(self.tracks)
-            dets2d, prior = tuple(c.dets for c in cameras), self._track_output(np.arange(n))
+            dets2d, prior = tuple(c.dets for c in cameras), self._prior
             projected = self._timed("async", self._stage_2d, tick, cameras, dets2d, prior, np.ones(n, dtype=bool),
                                     self.params.theta_async, False)
             if self.cfg.fate.camera_motion_update and n:

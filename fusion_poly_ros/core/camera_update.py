@@ -26,6 +26,7 @@ from scipy.special import gammaincinv
 from . import motion
 from .gaam import clipped_bounds
 from .geometry import corners
+from .kernels import image_ekf_kernel
 from .projection import camera_arrays
 from .types import CameraView
 
@@ -38,8 +39,8 @@ FREE_COLUMNS: dict[str, np.ndarray] = {
     "CTRA": np.array([0, 1, 2, 6, 7]),
     "BICYCLE": np.array([0, 1, 2, 6, 7]),
 }
-# the other state columns (they keep their values), per motion model
-_FROZEN = {model: np.setdiff1d(np.arange(motion.STATE_DIM[model]), free) for model, free in FREE_COLUMNS.items()}
+# FREE_COLUMNS as a mask of the state columns, per motion model
+_FREE_MASK = {model: np.isin(np.arange(motion.STATE_DIM[model]), free) for model, free in FREE_COLUMNS.items()}
 # speed column of the heading models (the velocity is speed times (cos yaw, sin yaw))
 _SPEED = {"CTRV": 6, "CTRA": 6, "BICYCLE": 6}
 
@@ -104,14 +105,41 @@ def predicted_bounds(model: str, X: np.ndarray, cam: CameraView, dt: float) -> t
     return predicted_bounds_rows(model, X, RowViews.of(cam, len(X), dt))
 
 
-def predicted_bounds_rows(model: str, X: np.ndarray, views: RowViews) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def predicted_bounds_rows(model: str | np.ndarray, X: np.ndarray, views: RowViews) -> tuple[np.ndarray, np.ndarray,
+                                                                                         np.ndarray]:
     """Image bounds (n, 4) of the tracks' boxes at their cameras' stamps (row i in views row i, views.dt after
     the state), which of them are measurable (n, 4: valid, and attained at a box corner inside the image rather
     than at a crossing of the border), and their Jacobians d bounds / d state (n, 4, d): position and velocity
     from GAAM's clipped-bounds derivative, size and yaw (for the innovation covariance only) from the bound's
-    corner."""
-    bounds = box_bounds_rows(*motion.to_output(model, X), views)
-    return bounds.box, bounds.ok, _state_jacobian(model, X, views.dt, bounds)
+    corner. `model`: the motion model of every row, or one per row (n,) with X padded to the largest state."""
+    terms = _model_terms(model, X, views.dt)
+    bounds = box_bounds_rows(terms.boxes, terms.vel, views)
+    return bounds.box, bounds.ok, _state_jacobian(bounds, terms)
+
+
+class _ModelTerms(NamedTuple):
+    """What the update needs of each row's motion model."""
+
+    boxes: np.ndarray               # (n, 7) the states' boxes
+    vel: np.ndarray                 # (n, 2) and velocities
+    centre: np.ndarray              # (n, 3, d) d box centre at the camera stamp / d state
+    yaw: np.ndarray                 # (n,) state column of yaw
+    free: np.ndarray                # (n, d) bool: FREE_COLUMNS
+
+
+def _model_terms(model: str | np.ndarray, X: np.ndarray, dt: np.ndarray) -> _ModelTerms:
+    """`_ModelTerms` of states X (n, d) of `model` (one name, or one per row), dt (n,) before the camera."""
+    n, d = X.shape
+    models = np.broadcast_to(np.asarray(model), (n,))
+    out = _ModelTerms(np.zeros((n, 7)), np.zeros((n, 2)), np.zeros((n, 3, d)), np.zeros(n, np.int64),
+                      np.zeros((n, d), dtype=bool))
+    for name in np.unique(models):
+        sel, k = np.flatnonzero(models == name), motion.STATE_DIM[str(name)]
+        out.boxes[sel], out.vel[sel] = motion.to_output(str(name), X[sel, :k])
+        out.centre[sel, :, :k] = _centre_jacobian(str(name), X[sel, :k], dt[sel])
+        out.yaw[sel] = motion.YAW_INDEX[str(name)]
+        out.free[sel, :k] = _FREE_MASK[str(name)]
+    return out
 
 
 class Bounds(NamedTuple):
@@ -157,10 +185,11 @@ def box_bounds_rows(boxes: np.ndarray, vel: np.ndarray, views: RowViews) -> Boun
     return Bounds(box, ok, dcentre, np.einsum("nbk,nbkp->nbp", dcentre, moves))
 
 
-def _state_jacobian(model: str, X: np.ndarray, dt: np.ndarray, bounds: Bounds) -> np.ndarray:
-    """d bounds / d state (n, 4, d) of states X (n, d) whose boxes have `bounds`, dt (n,) after the states."""
-    H = bounds.dcentre @ _centre_jacobian(model, X, dt)
-    H[:, :, [3, 4, 5, motion.YAW_INDEX[model]]] += bounds.dshape
+def _state_jacobian(bounds: Bounds, terms: _ModelTerms) -> np.ndarray:
+    """d bounds / d state (n, 4, d) of states whose boxes have `bounds`."""
+    H = bounds.dcentre @ terms.centre
+    H[:, :, 3:6] += bounds.dshape[..., :3]
+    H[np.arange(len(H)), :, terms.yaw] += bounds.dshape[..., 3]
     return H
 
 
@@ -216,31 +245,18 @@ def image_update(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, de
     return image_update_rows(model, X, P, label, det, RowViews.of(cam, len(X), dt), settings)
 
 
-def image_update_rows(model: str, X: np.ndarray, P: np.ndarray, label: np.ndarray, det: np.ndarray,
-                      views: RowViews, settings: CameraUpdateSettings, bounds: Bounds | None = None) -> UpdateResult:
-    """`image_update` with each row in its own camera (views row i), all rows in one batch; `bounds`: the
-    rows' `box_bounds_rows` when the caller has them (e.g. for several motion models at once)."""
-    n, d = X.shape
-    if bounds is None:
-        bounds = box_bounds_rows(*motion.to_output(model, X), views)
-    pred, measurable, H = bounds.box, bounds.ok, _state_jacobian(model, X, views.dt, bounds)
-    use = measured_bounds(pred, det, views.size, settings.border_margin) & measurable
+def image_update_rows(model: str | np.ndarray, X: np.ndarray, P: np.ndarray, label: np.ndarray, det: np.ndarray,
+                      views: RowViews, settings: CameraUpdateSettings) -> UpdateResult:
+    """`image_update` with each row in its own camera (views row i), all rows in one batch; `model`: one motion
+    model for every row, or one per row (n,) with X (n, d) and P (n, d, d) zero beyond each row's state."""
+    terms = _model_terms(model, X, views.dt)
+    bounds = box_bounds_rows(terms.boxes, terms.vel, views)
+    use = measured_bounds(bounds.box, det, views.size, settings.border_margin) & bounds.ok
     count = use.sum(axis=1)
     unmeasured = count == 0
-    y = np.where(use, det - pred, 0.0)
-    H = np.where(use[..., None], H, 0.0)
-    R = np.where(use, bound_noise(det, label, settings), 1.0)
-    PHt = P @ np.swapaxes(H, 1, 2)                                               # (n, d, 4)
-    S = H @ PHt
-    S[:, np.arange(4), np.arange(4)] += R
-    solved = np.linalg.solve(S, np.concatenate([y[..., None], np.swapaxes(PHt, 1, 2)], axis=2))   # S^-1 [y, H P]
-    dist2 = np.einsum("ni,ni->n", y, solved[..., 0])
-    ok = ~unmeasured & (dist2 <= _gate_table(settings.gate_probability)[count])
-    K = np.swapaxes(solved[..., 1:], 1, 2)                                       # P H^T S^-1 (S symmetric)
-    K[:, _FROZEN[model]] = 0.0
-    K[~ok] = 0.0
-    IKH = np.eye(d) - K @ H
-    X_post = X + np.einsum("nij,nj->ni", K, y)
-    P_post = IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ (R[..., None] * np.swapaxes(K, 1, 2))
-    P_post = np.where(ok[:, None, None], 0.5 * (P_post + np.swapaxes(P_post, 1, 2)), P)
-    return UpdateResult(np.where(ok[:, None], X_post, X), P_post, ok, ~unmeasured & ~ok, unmeasured)
+    X_post, P_post, ok = image_ekf_kernel(
+        np.ascontiguousarray(X, dtype=np.float64), np.ascontiguousarray(P, dtype=np.float64),
+        np.where(use[..., None], _state_jacobian(bounds, terms), 0.0), np.where(use, det - bounds.box, 0.0),
+        np.where(use, bound_noise(det, label, settings), 1.0), count, _gate_table(settings.gate_probability),
+        terms.free)
+    return UpdateResult(X_post, P_post, ok, ~unmeasured & ~ok, unmeasured)

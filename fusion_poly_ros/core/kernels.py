@@ -1,5 +1,6 @@
 """Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's inner loop, the projection's cull
-and hull-image clip, the class-gated image IoU cost of the 2D matchings and the LAP matrix of `assign`.
+and hull-image clip, the class-gated image IoU cost of the 2D matchings, the LAP matrix of `assign` and the
+camera motion update's EKF step.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
 that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
@@ -262,6 +263,8 @@ def warm_up() -> None:
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
+    image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
+                     np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
     _warm = True
 
 
@@ -349,3 +352,126 @@ def may_meet_kernel(normals, centre, cos, sin, b):
                     keep &= not (ctr + extent < -margin)          # not every corner past this side
             out[c, n] = keep
     return out
+
+
+@njit(cache=True)
+def image_ekf_kernel(X, P, H, y, R, count, gate, free):
+    """`camera_update.image_update_rows`' gated EKF step, one row at a time: states X (n, d), covariances P
+    (n, d, d), bound Jacobians H (n, 4, d) and residuals y (n, 4) (0 where a bound is not measured), variances
+    R (n, 4) (1 there), the measured bounds' count (n,), the gate's quantile per count (5,) and the columns that
+    take gain (n, d). S = H P H' + R; rows with count > 0 and y' S^-1 y <= gate[count] take K = P H' S^-1 (0 on
+    the other columns), X + K y and the symmetrised Joseph form (I - K H) P (I - K H)' + K R K'; the others
+    keep X and P. Returns (X_post, P_post, ok (n,))."""
+    n, d = X.shape
+    X_post, P_post = X.copy(), P.copy()
+    ok = np.zeros(n, dtype=np.bool_)
+    PHt, S, Z, K = np.empty((d, 4)), np.empty((4, 4)), np.empty((4, d + 1)), np.empty((d, 4))
+    IKH, A, M = np.empty((d, d)), np.empty((d, d)), np.empty((d, d))
+    for r in range(n):
+        if count[r] == 0:
+            continue
+        _matmul_t(P[r], H[r], PHt)                                   # P H'
+        for a in range(4):
+            for b in range(4):
+                acc = 0.0
+                for j in range(d):
+                    acc += H[r, a, j] * PHt[j, b]
+                S[a, b] = acc
+            S[a, a] += R[r, a]
+            Z[a, 0] = y[r, a]
+            for i in range(d):
+                Z[a, 1 + i] = PHt[i, a]
+        _solve_in_place(S, Z)                                        # S^-1 [y, H P]
+        dist2 = 0.0
+        for a in range(4):
+            dist2 += y[r, a] * Z[a, 0]
+        if not dist2 <= gate[count[r]]:
+            continue
+        ok[r] = True
+        for i in range(d):
+            acc = 0.0
+            for b in range(4):
+                K[i, b] = Z[b, 1 + i] if free[r, i] else 0.0
+                acc += K[i, b] * y[r, b]
+            X_post[r, i] = X[r, i] + acc
+        for i in range(d):
+            for j in range(d):
+                acc = 0.0
+                for b in range(4):
+                    acc += K[i, b] * H[r, b, j]
+                IKH[i, j] = (1.0 if i == j else 0.0) - acc
+        _joseph_products(IKH, P[r], free[r], A, M)
+        for i in range(d):
+            for j in range(d):
+                acc = 0.0
+                for b in range(4):
+                    acc += K[i, b] * R[r, b] * K[j, b]
+                M[i, j] += acc
+        for i in range(d):
+            for j in range(d):
+                P_post[r, i, j] = 0.5 * (M[i, j] + M[j, i])
+    return X_post, P_post, ok
+
+
+@njit(cache=True)
+def _joseph_products(IKH, P, free, A, M) -> None:
+    """M = IKH P IKH' (via A = IKH P), where IKH's rows off the `free` columns are unit rows: those rows of A
+    are P's and those columns of M are A's (the same sums, without their zero terms)."""
+    d = P.shape[0]
+    for i in range(d):
+        for j in range(d):
+            if not free[i]:
+                A[i, j] = P[i, j]
+                continue
+            acc = 0.0
+            for k in range(d):
+                acc += IKH[i, k] * P[k, j]
+            A[i, j] = acc
+    for i in range(d):
+        for j in range(d):
+            if not free[j]:
+                M[i, j] = A[i, j]
+                continue
+            acc = 0.0
+            for k in range(d):
+                acc += A[i, k] * IKH[j, k]
+            M[i, j] = acc
+
+
+@njit(cache=True)
+def _matmul_t(a, b, out) -> None:
+    """out = a b'."""
+    for i in range(a.shape[0]):
+        for j in range(b.shape[0]):
+            acc = 0.0
+            for k in range(a.shape[1]):
+                acc += a[i, k] * b[j, k]
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def _solve_in_place(S, Z) -> None:
+    """Z = S^-1 Z by Gaussian elimination with partial pivoting (S is overwritten)."""
+    n, m = S.shape[0], Z.shape[1]
+    for c in range(n):
+        p = c
+        for i in range(c + 1, n):
+            if abs(S[i, c]) > abs(S[p, c]):
+                p = i
+        if p != c:
+            for k in range(n):
+                S[c, k], S[p, k] = S[p, k], S[c, k]
+            for k in range(m):
+                Z[c, k], Z[p, k] = Z[p, k], Z[c, k]
+        for i in range(c + 1, n):
+            f = S[i, c] / S[c, c]
+            for k in range(c, n):
+                S[i, k] -= f * S[c, k]
+            for k in range(m):
+                Z[i, k] -= f * Z[c, k]
+    for c in range(n - 1, -1, -1):
+        for k in range(m):
+            acc = Z[c, k]
+            for j in range(c + 1, n):
+                acc -= S[c, j] * Z[j, k]
+            Z[c, k] = acc / S[c, c]

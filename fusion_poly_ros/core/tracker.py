@@ -10,7 +10,7 @@ import numpy as np
 from . import kernels, motion
 from .config import TrackerConfig
 from .facm import match_3d, match_projected, project_tracks
-from .camera_update import CameraUpdateSettings, RowViews, box_bounds_rows, image_update_rows
+from .camera_update import CameraUpdateSettings, RowViews, image_update_rows
 from .fate import Lifecycle
 from .gaam import refine
 from .kalman import kf_predict_cov, kf_update
@@ -330,16 +330,12 @@ class FusionPolyTracker:
     def _image_update(self, rows: np.ndarray, views: RowViews, det: np.ndarray) -> None:
         """One batch of image-plane updates: tracks `rows` (distinct) by boxes `det` in their `views`."""
         tr = self.tracks
-        bounds = box_bounds_rows(*self._track_output(rows), views)      # one projection for every motion model
-        for model, sel in self._model_groups(rows):
-            rr, d = rows[sel], motion.STATE_DIM[model]
-            res = image_update_rows(model, tr.X[rr, :d], tr.P[rr, :d, :d], tr.label[rr], det[sel],
-                                    views.subset(sel), self._camera_noise, bounds.subset(sel))
-            tr.X[rr, :d] = res.X
-            tr.P[rr, :d, :d] = res.P
-            self.stats["camera_motion_updates"] += int(res.updated.sum())
-            self.stats["camera_motion_gated"] += int(res.gated.sum())
-            self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())
+        models = np.asarray(motion.MODELS)[self._class_model[tr.label[rows]]]
+        res = image_update_rows(models, tr.X[rows], tr.P[rows], tr.label[rows], det, views, self._camera_noise)
+        tr.X[rows], tr.P[rows] = res.X, res.P
+        self.stats["camera_motion_updates"] += int(res.updated.sum())
+        self.stats["camera_motion_gated"] += int(res.gated.sum())
+        self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())
 
     def _record_hit(self, rows: np.ndarray, kind: UpdateKind) -> None:
         tr = self.tracks

@@ -1,10 +1,11 @@
-"""Image-plane EKF update: a hand-computed case, frozen columns, gate, border bounds, Jacobian."""
+"""Image-plane EKF update: a hand-computed case, frozen columns, gate, border bounds, Jacobian, the compiled EKF
+step against numpy, several motion models in one batch."""
 import numpy as np
 import pytest
 
-from fusion_poly_ros.core import motion
-from fusion_poly_ros.core.camera_update import (CameraUpdateSettings, RowViews, image_update, image_update_rows,
-                                                measured_bounds, predicted_bounds)
+from fusion_poly_ros.core import kernels, motion
+from fusion_poly_ros.core.camera_update import (CameraUpdateSettings, RowViews, _gate_table, image_update,
+                                                image_update_rows, measured_bounds, predicted_bounds)
 from fusion_poly_ros.core.types import CameraView
 
 F, CX, CY = 1000.0, 800.0, 450.0
@@ -188,3 +189,72 @@ def test_gate_table_is_the_chi_square_quantile_bit_for_bit():
     assert _gate_table(0.95)[1] == pytest.approx(3.841458820694124, abs=1e-12)
     for p in (0.0, 0.5, 0.95, 0.99, 0.9973, 1.0):
         assert _gate_table(p).tobytes() == np.r_[np.inf, chi2.ppf(p, np.arange(1, 5))].tobytes(), p
+
+
+def _numpy_ekf(X, P, H, y, R, count, gate, free):
+    """The gated Joseph-form step written in numpy (S^-1 by np.linalg.solve), the reference of the kernel."""
+    S = H @ P @ np.swapaxes(H, 1, 2) + R[:, :, None] * np.eye(4)
+    K = np.swapaxes(np.linalg.solve(S, H @ P), 1, 2) * free[:, :, None]
+    dist2 = np.einsum("ni,ni->n", y, np.linalg.solve(S, y[..., None])[..., 0])
+    ok = (count > 0) & (dist2 <= gate[count])
+    IKH = np.eye(X.shape[1]) - K @ H
+    P_post = IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ (R[:, :, None] * np.swapaxes(K, 1, 2))
+    P_post = 0.5 * (P_post + np.swapaxes(P_post, 1, 2))
+    return (np.where(ok[:, None], X + np.einsum("nij,nj->ni", K, y), X), np.where(ok[:, None, None], P_post, P),
+            ok)
+
+
+def test_ekf_kernel_equals_the_numpy_formulas():
+    """Random SPD covariances and Jacobians with some bounds unmeasured, some rows gated and some with no bound:
+    the kernel's update equals np.linalg.solve and the Joseph products to rounding."""
+    rng = np.random.default_rng(7)
+    n, d = 200, 10
+    X = rng.normal(size=(n, d)) * 5
+    A = rng.normal(size=(n, d, d))
+    P = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(d)
+    use = rng.random((n, 4)) < 0.8
+    use[:5] = False                                              # no bound measured: untouched
+    H = np.where(use[..., None], rng.normal(size=(n, 4, d)) * 30, 0.0)
+    R = np.where(use, rng.uniform(1.0, 100.0, (n, 4)), 1.0)
+    spread = np.sqrt(np.einsum("nbi,nij,nbj->nb", H, P, H) + R)                 # innovation std per bound
+    y = np.where(use, rng.normal(size=(n, 4)) * spread * rng.uniform(0.2, 4.0, (n, 1)), 0.0)   # some gated
+    count = use.sum(axis=1)
+    gate = _gate_table(0.99)
+    free = np.zeros((n, d), dtype=bool)
+    free[:, [0, 1, 2, 6, 7]] = True
+    free[::3, 8] = True
+    X_post, P_post, ok = kernels.image_ekf_kernel(X, P, H, y, R, count, gate, free)
+    X_ref, P_ref, ok_ref = _numpy_ekf(X, P, H, y, R, count, gate, free)
+    assert ok.tolist() == ok_ref.tolist() and 50 < ok.sum() < n - 50
+    np.testing.assert_allclose(X_post, X_ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(P_post, P_ref, rtol=1e-10, atol=1e-9)
+    np.testing.assert_array_equal(X_post[~ok], X[~ok])
+    np.testing.assert_array_equal(P_post[~ok], P[~ok])
+    np.testing.assert_array_equal(np.where(free, X, X_post), X)   # only the free columns take gain
+
+
+def test_rows_of_several_motion_models_in_one_batch_equal_each_model_alone():
+    """image_update_rows with one model per row (states zero-padded to the largest) equals one call per model."""
+    boxes = np.array([[DEPTH, 1.0, 0.0, W, L, H, 0.3], [DEPTH, -2.0, 0.2, W, L, H, -0.2],
+                      [DEPTH + 5, 3.0, 0.0, W, L, H, 0.1]])
+    vel = np.array([[1.0, 0.5], [2.0, -1.0], [0.5, 0.5]])
+    models = np.array(["CV", "CTRV", "BICYCLE"])
+    dmax = max(motion.STATE_DIM.values())
+    X, P = np.zeros((3, dmax)), np.zeros((3, dmax, dmax))
+    for i, m in enumerate(models):
+        d = motion.STATE_DIM[m]
+        X[i, :d] = motion.init_state(m, boxes[i:i + 1], vel[i:i + 1])[0]
+        P[i, :d, :d] = np.diag(np.r_[np.full(6, 0.5), np.full(d - 6, 0.3)])
+    det = np.vstack([predicted_bounds(m, X[i:i + 1, :motion.STATE_DIM[m]], CAM, 0.02)[0]
+                     for i, m in enumerate(models)]) + [5.0, -3.0, 6.0, -2.0]
+    label = np.array([2, 2, 0])
+    mixed = image_update_rows(models, X, P, label, det, RowViews.of(CAM, 3, 0.02), _settings())
+    assert mixed.updated.all()
+    for i, m in enumerate(models):
+        d = motion.STATE_DIM[m]
+        alone = image_update(m, X[i:i + 1, :d], P[i:i + 1, :d, :d], label[i:i + 1], det[i:i + 1], CAM, 0.02,
+                             _settings())
+        np.testing.assert_allclose(mixed.X[i, :d], alone.X[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(mixed.P[i, :d, :d], alone.P[0], rtol=1e-12, atol=1e-12)
+        assert not mixed.X[i, d:].any() and not mixed.P[i, d:].any() and not mixed.P[i, :, d:].any()
+        assert not np.allclose(mixed.X[i, :2], X[i, :2])

@@ -7,7 +7,8 @@ that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call o
 projection likewise run a few dozen calls per camera on ~40-300 rows). These kernels loop over the boxes
 instead and do the same IEEE operations in the same order as the numpy expressions they replaced (no fast-math,
 so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
-products stay in numpy (BLAS sums in its own order). numba caches the machine code in `__pycache__` beside this
+products stay in numpy (BLAS sums in its own order), but for the camera motion update's EKF step: its 4 x 4 solve
+and products are written out, so its states equal numpy's to rounding (relative 1e-13), not bit for bit. numba caches the machine code in `__pycache__` beside this
 file (or, if that is not writable, in its user-wide cache directory), so only the first run on a machine compiles
 (tens of seconds of CPU; `make venv` does it once).
 """

@@ -416,27 +416,25 @@ def image_ekf_kernel(X, P, H, y, R, count, gate, free):
 
 @njit(cache=True)
 def _joseph_products(IKH, P, free, A, M) -> None:
-    """M = IKH P IKH' (via A = IKH P), where IKH's rows off the `free` columns are unit rows: those rows of A
-    are P's and those columns of M are A's (the same sums, without their zero terms)."""
-    d = P.shape[0]
+    """M = IKH P IKH', as A = IKH P and M' = IKH A', where IKH's rows off the `free` columns are unit rows."""
+    _unit_rows_product(IKH, P, free, A)
+    _unit_rows_product(IKH, A.T, free, M.T)
+
+
+@njit(cache=True)
+def _unit_rows_product(U, B, free, out) -> None:
+    """out = U B for U whose rows off `free` are unit rows: those rows of out are B's (the same sums, without
+    their zero terms)."""
+    d = B.shape[0]
     for i in range(d):
-        for j in range(d):
+        for j in range(B.shape[1]):
             if not free[i]:
-                A[i, j] = P[i, j]
+                out[i, j] = B[i, j]
                 continue
             acc = 0.0
             for k in range(d):
-                acc += IKH[i, k] * P[k, j]
-            A[i, j] = acc
-    for i in range(d):
-        for j in range(d):
-            if not free[j]:
-                M[i, j] = A[i, j]
-                continue
-            acc = 0.0
-            for k in range(d):
-                acc += A[i, k] * IKH[j, k]
-            M[i, j] = acc
+                acc += U[i, k] * B[k, j]
+            out[i, j] = acc
 
 
 @njit(cache=True)

@@ -8,8 +8,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from fusion_poly_ros.core import camera_health
-from fusion_poly_ros.core.camera_health import (CORRECTING, EXCLUDED, OK, CameraHealth, corrected_view,
-                                                 fit_rotation, fit_rotations, rotation_angle)
+from fusion_poly_ros.core.camera_health import (CORRECTING, EXCLUDED, OK, CameraHealth, PaddedDets, coarse_offsets,
+                                                 corrected_view, fit_rotation, fit_rotations, offset_votes,
+                                                 rotation_angle)
 from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CameraView, Detections2D
@@ -129,6 +130,36 @@ def test_a_fit_too_small_to_apply_is_kept_as_candidate_without_the_held_out_chec
     assert 0.0 < np.degrees(rotation_angle(st.candidate)) < SETTINGS.min_correction_deg and st.correction_deg == 0.0
     _run(CameraHealth(SETTINGS), _stream(np.array([0.0, 0.05, 0.0]), 2, seed=2))
     assert calls                                             # a first correction is checked on held-out tracks
+
+
+def test_offset_votes_pair_valid_projections_with_detections_of_their_class_and_height_within_the_search():
+    proj = np.array([[[100.0, 100.0, 200.0, 200.0], [500.0, 500.0, 520.0, 540.0]]])       # one camera, 2 tracks
+    det = np.array([[130.0, 90.0, 230.0, 190.0],       # same class, same height: the vote (30, -10)
+                    [100.0, 100.0, 200.0, 300.0],      # twice the height
+                    [600.0, 100.0, 700.0, 200.0],      # 500 px away (search 450)
+                    [110.0, 100.0, 210.0, 200.0],      # another class
+                    [0.0, 100.0, 100.0, 200.0]])       # touches the image border
+    labels = np.array([CAR, CAR, CAR, 1, CAR])
+    cam, _ = _front()
+    view = CameraView("CAM_FRONT", 0.0, cam["K"], np.eye(4), cam["width"], cam["height"],
+                      Detections2D(det, np.ones(5), labels))
+    dets = PaddedDets.of([view, replace(view, dets=Detections2D.empty())], np.array([[1600.0, 900.0]] * 2))
+    votes, voter = offset_votes(np.repeat(proj, 2, axis=0), np.array([[True, False], [True, True]]),
+                                np.array([CAR, CAR]), dets, SETTINGS)
+    np.testing.assert_array_equal(votes, [[30.0, -10.0]])
+    np.testing.assert_array_equal(voter, [0])
+
+
+def test_coarse_offsets_are_the_mean_vote_of_each_cameras_best_block_of_bins():
+    cluster = np.array([[40.1, -20.3], [41.0, -19.0], [39.5, -21.0]])
+    far = np.array([[200.0, 200.0], [-300.0, 10.0]])
+    votes = [[cluster[:2], np.vstack([far, cluster[2:]])],   # the block's votes in two observations
+             [cluster[:2]],                                  # fewer than 3 votes
+             [np.vstack([cluster[:1], far])],                # 3 votes, no 3 of them in one block
+             []]
+    out = coarse_offsets(votes, SETTINGS)
+    np.testing.assert_allclose(out[0], cluster.mean(axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out[1:], np.zeros((3, 2)))
 
 
 def test_a_known_1_5_degree_error_is_recovered_within_0_2_degrees():

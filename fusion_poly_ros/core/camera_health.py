@@ -31,6 +31,7 @@ import numpy as np
 from .assignment import match_image_boxes
 from .config import HealthSettings
 from .geometry import corners
+from .kernels import coarse_offsets_kernel, offset_votes_kernel
 from .projection import project_into
 from .types import CameraView
 
@@ -376,40 +377,19 @@ def offset_votes(proj: np.ndarray, valid: np.ndarray, labels: np.ndarray, dets: 
                  s: HealthSettings) -> tuple[np.ndarray, np.ndarray]:
     """(K, 2) centre differences (detection minus projection) of the same-class pairs of similar height within
     `search_px`, of valid projections (C, N, 4) and kept detections, and the (K,) camera of each (votes ordered
-    by camera, projection, detection)."""
-    cam, row = np.nonzero(valid)
-    p, d = proj[cam, row], dets.boxes[cam]                                       # (V, 4), (V, D, 4)
-    cp = np.stack([p[:, 0] + p[:, 2], p[:, 1] + p[:, 3]], axis=1) / 2
-    cd = np.stack([d[..., 0] + d[..., 2], d[..., 1] + d[..., 3]], axis=-1) / 2
-    ratio = (d[..., 3] - d[..., 1]) / np.maximum(p[:, 3] - p[:, 1], 1e-6)[:, None]
-    diff = cd - cp[:, None, :]                                                   # (V, D, 2)
-    ok = dets.keep[cam] & (labels[row][:, None] == dets.label[cam]) & (ratio > 0.6) & (ratio < 1.6) & \
-        (np.abs(diff) < s.search_px).all(axis=2)
-    return diff[ok], cam[np.nonzero(ok)[0]]
+    by camera, projection, detection; compiled: `kernels.offset_votes_kernel`)."""
+    return offset_votes_kernel(np.ascontiguousarray(proj), np.ascontiguousarray(valid),
+                               np.ascontiguousarray(labels, dtype=np.int64), dets.boxes, dets.label, dets.keep,
+                               float(s.search_px))
 
 
 def coarse_offsets(votes: Sequence[list[np.ndarray]], s: HealthSettings) -> np.ndarray:
     """(C, 2) pixel offset most of each camera's votes (its list of (K, 2) arrays) agree on: bins of `bin_px`
     within `search_px`, the best 3 x 3 block of bins, refined to the mean vote inside it. Zero without at least
-    3 agreeing votes."""
-    C = len(votes)
+    3 agreeing votes (compiled: `kernels.coarse_offsets_kernel`)."""
     d = np.concatenate([np.zeros((0, 2))] + [v for vs in votes for v in vs])
-    cam = np.repeat(np.arange(C), [sum(len(v) for v in vs) for vs in votes])
-    n = int(np.ceil(s.search_px / s.bin_px))
-    idx = np.clip(np.floor(d / s.bin_px).astype(int) + n, 0, 2 * n - 1) + 1
-    side = 2 * n + 2
-    grid = np.bincount((cam * side + idx[:, 0]) * side + idx[:, 1], minlength=C * side * side)
-    ring = np.arange(-1, side + 1) % side               # block[i, j]: the votes of bins i-1..i+1, j-1..j+1 (cyclic)
-    rows = grid.reshape(C, side, side)[:, ring]
-    rows = rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]
-    cols = rows[:, :, ring]
-    block = (cols[:, :, :-2] + cols[:, :, 1:-1] + cols[:, :, 2:]).reshape(C, -1)
-    bx, by = np.divmod(np.argmax(block, axis=1), side)
-    inside = (np.abs(idx[:, 0] - bx[cam]) <= 1) & (np.abs(idx[:, 1] - by[cam]) <= 1)
-    count = np.bincount(cam[inside], minlength=C)
-    total = np.stack([np.bincount(cam[inside], d[inside, i], minlength=C) for i in (0, 1)], axis=1)
-    agree = (np.bincount(cam, minlength=C) >= 3) & (count >= 3)
-    return np.where(agree[:, None], total / np.maximum(count, 1)[:, None], 0.0)   # the mean, summed in order
+    cam = np.repeat(np.arange(len(votes)), [sum(len(v) for v in vs) for vs in votes])
+    return coarse_offsets_kernel(d, cam, len(votes), int(np.ceil(s.search_px / s.bin_px)), float(s.bin_px))
 
 
 def _touches_border(boxes: np.ndarray, size: np.ndarray, margin: float = 2.0) -> np.ndarray:

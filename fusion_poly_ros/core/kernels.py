@@ -262,6 +262,9 @@ def warm_up() -> None:
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
+    offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                        np.ones((1, 1, 4)), np.zeros((1, 1), dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0)
+    coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
     _warm = True
 
 
@@ -348,4 +351,72 @@ def may_meet_kernel(normals, centre, cos, sin, b):
                 else:
                     keep &= not (ctr + extent < -margin)          # not every corner past this side
             out[c, n] = keep
+    return out
+
+
+@njit(cache=True)
+def offset_votes_kernel(proj, valid, labels, boxes, label, keep, search_px):
+    """`camera_health.offset_votes`: centre differences (K, 2) of the same-class pairs of similar height within
+    `search_px` of valid projections proj (C, N, 4) (track labels (N,)) and kept detections boxes (C, D, 4)
+    (label, keep (C, D)), ordered by camera, projection, detection; and the camera of each (K,)."""
+    C, N, D = proj.shape[0], proj.shape[1], boxes.shape[1]
+    out = np.empty((C * N * D, 2))
+    cam = np.empty(C * N * D, dtype=np.int64)
+    k = 0
+    for c in range(C):
+        for n in range(N):
+            if not valid[c, n]:
+                continue
+            px, py = (proj[c, n, 0] + proj[c, n, 2]) / 2, (proj[c, n, 1] + proj[c, n, 3]) / 2
+            hp = _nan_max(proj[c, n, 3] - proj[c, n, 1], 1e-6)
+            for d in range(D):
+                if not keep[c, d] or label[c, d] != labels[n]:
+                    continue
+                ratio = (boxes[c, d, 3] - boxes[c, d, 1]) / hp
+                dx = (boxes[c, d, 0] + boxes[c, d, 2]) / 2 - px
+                dy = (boxes[c, d, 1] + boxes[c, d, 3]) / 2 - py
+                if ratio > 0.6 and ratio < 1.6 and abs(dx) < search_px and abs(dy) < search_px:
+                    out[k, 0], out[k, 1], cam[k] = dx, dy, c
+                    k += 1
+    return out[:k].copy(), cam[:k].copy()
+
+
+@njit(cache=True)
+def coarse_offsets_kernel(d, cam, C, n, bin_px):
+    """`camera_health.coarse_offsets` of votes d (K, 2) of cameras cam (K,): per camera, bins of `bin_px`
+    (2 n per axis, the outer ones open-ended), the first best cyclic 3 x 3 block, the mean of its votes (summed
+    in vote order) where the camera has 3 votes and 3 in the block, else 0. Returns (C, 2)."""
+    side = 2 * n + 2
+    K = len(cam)
+    idx = np.empty((K, 2), dtype=np.int64)
+    grid = np.zeros((C, side, side), dtype=np.int64)
+    votes = np.zeros(C, dtype=np.int64)
+    for k in range(K):
+        for a in range(2):
+            idx[k, a] = min(max(int(np.floor(d[k, a] / bin_px)) + n, 0), 2 * n - 1) + 1
+        grid[cam[k], idx[k, 0], idx[k, 1]] += 1
+        votes[cam[k]] += 1
+    best = np.zeros((C, 2), dtype=np.int64)
+    for c in range(C):
+        top = -1
+        for i in range(side):
+            for j in range(side):
+                total = 0
+                for di in range(-1, 2):
+                    for dj in range(-1, 2):
+                        total += grid[c, (i + di) % side, (j + dj) % side]
+                if total > top:
+                    top, best[c, 0], best[c, 1] = total, i, j
+    count = np.zeros(C, dtype=np.int64)
+    total = np.zeros((C, 2))
+    for k in range(K):
+        c = cam[k]
+        if abs(idx[k, 0] - best[c, 0]) <= 1 and abs(idx[k, 1] - best[c, 1]) <= 1:
+            count[c] += 1
+            total[c, 0] += d[k, 0]
+            total[c, 1] += d[k, 1]
+    out = np.zeros((C, 2))
+    for c in range(C):
+        if votes[c] >= 3 and count[c] >= 3:
+            out[c, 0], out[c, 1] = total[c, 0] / count[c], total[c, 1] / count[c]
     return out

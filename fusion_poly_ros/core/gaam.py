@@ -19,7 +19,7 @@ from scipy.optimize import least_squares
 from .config import GaamSettings
 from .geometry import corners, iou_2d_pairs
 from .kernels import clipped_bounds_kernel, iou_gradient_kernel
-from .projection import BOX_EDGES, project_boxes_multi
+from .projection import BOX_EDGES, camera_arrays, project_boxes_multi
 from .types import CameraView, Detections3D
 
 STATE_COLUMNS = {"xyz": np.array([0, 1, 2]), "full": np.array([0, 1, 2, 3, 4, 5, 6])}
@@ -31,10 +31,8 @@ class _Problem:
     def __init__(self, boxes0, targets, cam_index, cameras, settings: GaamSettings, integer_pixels: bool):
         self.b0, self.targets, self.settings, self.integer_pixels = boxes0, targets, settings, integer_pixels
         self.cols = STATE_COLUMNS[settings.state]
-        views = [cameras[c] for c in cam_index]
-        self.K = np.array([v.K for v in views]).reshape(-1, 3, 3)
-        self.T = np.array([v.world_to_cam for v in views]).reshape(-1, 4, 4)
-        self.size = np.array([(v.width, v.height) for v in views], dtype=np.float64).reshape(-1, 2)
+        K, T, size = camera_arrays(cameras)
+        self.K, self.T, self.size = K[cam_index], T[cam_index], size[cam_index]
         # centre-only states with exact bounds: the corners move rigidly and the image Jacobian is analytic
         self.analytic = (settings.state == "xyz" and not integer_pixels
                          and bool(np.all(self.K[:, 2] == [0.0, 0.0, 1.0])))

@@ -1,14 +1,16 @@
 """Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's inner loop, the projection's cull
-and hull-image clip, the class-gated image IoU cost of the 2D matchings and the LAP matrix of `assign`.
+and hull-image clip, the class-gated image IoU cost of the 2D matchings, the LAP matrix of `assign` and the
+camera motion update's EKF step.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
 that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
 projection likewise run a few dozen calls per camera on ~40-300 rows). These kernels loop over the boxes
 instead and do the same IEEE operations in the same order as the numpy expressions they replaced (no fast-math,
 so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
-products stay in numpy (BLAS sums in its own order). numba caches the machine code in `__pycache__` beside this
-file (or, if that is not writable, in its user-wide cache directory), so only the first run on a machine compiles
-(tens of seconds of CPU; `make venv` does it once).
+products stay in numpy (BLAS sums in its own order), but for the camera motion update's EKF step: its 4 x 4
+solve and products are written out, so its states equal numpy's to rounding (relative 1e-13), not bit for bit.
+numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
+cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
 """
 from __future__ import annotations
 
@@ -262,6 +264,11 @@ def warm_up() -> None:
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
+    image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
+                     np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
+    offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                        np.ones((1, 1, 4)), np.zeros((1, 1), dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0)
+    coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
     _warm = True
 
 
@@ -348,4 +355,193 @@ def may_meet_kernel(normals, centre, cos, sin, b):
                 else:
                     keep &= not (ctr + extent < -margin)          # not every corner past this side
             out[c, n] = keep
+    return out
+
+
+@njit(cache=True)
+def image_ekf_kernel(X, P, H, y, R, count, gate, free):
+    """`camera_update.image_update_rows`' gated EKF step, one row at a time: states X (n, d), covariances P
+    (n, d, d), bound Jacobians H (n, 4, d) and residuals y (n, 4) (0 where a bound is not measured), variances
+    R (n, 4) (1 there), the measured bounds' count (n,), the gate's quantile per count (5,) and the columns that
+    take gain (n, d). S = H P H' + R; rows with count > 0 and y' S^-1 y <= gate[count] take K = P H' S^-1 (0 on
+    the other columns), X + K y and the symmetrised Joseph form (I - K H) P (I - K H)' + K R K'; the others
+    keep X and P. Returns (X_post, P_post, ok (n,))."""
+    n, d = X.shape
+    X_post, P_post = X.copy(), P.copy()
+    ok = np.zeros(n, dtype=np.bool_)
+    PHt, S, Z, K = np.empty((d, 4)), np.empty((4, 4)), np.empty((4, d + 1)), np.empty((d, 4))
+    IKH, A, M = np.empty((d, d)), np.empty((d, d)), np.empty((d, d))
+    for r in range(n):
+        if count[r] == 0:
+            continue
+        _matmul_t(P[r], H[r], PHt)                                   # P H'
+        for a in range(4):
+            for b in range(4):
+                acc = 0.0
+                for j in range(d):
+                    acc += H[r, a, j] * PHt[j, b]
+                S[a, b] = acc
+            S[a, a] += R[r, a]
+            Z[a, 0] = y[r, a]
+            for i in range(d):
+                Z[a, 1 + i] = PHt[i, a]
+        _solve_in_place(S, Z)                                        # S^-1 [y, H P]
+        dist2 = 0.0
+        for a in range(4):
+            dist2 += y[r, a] * Z[a, 0]
+        if not dist2 <= gate[count[r]]:
+            continue
+        ok[r] = True
+        for i in range(d):
+            acc = 0.0
+            for b in range(4):
+                K[i, b] = Z[b, 1 + i] if free[r, i] else 0.0
+                acc += K[i, b] * y[r, b]
+            X_post[r, i] = X[r, i] + acc
+        for i in range(d):
+            for j in range(d):
+                acc = 0.0
+                for b in range(4):
+                    acc += K[i, b] * H[r, b, j]
+                IKH[i, j] = (1.0 if i == j else 0.0) - acc
+        _joseph_products(IKH, P[r], free[r], A, M)
+        for i in range(d):
+            for j in range(d):
+                acc = 0.0
+                for b in range(4):
+                    acc += K[i, b] * R[r, b] * K[j, b]
+                M[i, j] += acc
+        for i in range(d):
+            for j in range(d):
+                P_post[r, i, j] = 0.5 * (M[i, j] + M[j, i])
+    return X_post, P_post, ok
+
+
+@njit(cache=True)
+def _joseph_products(IKH, P, free, A, M) -> None:
+    """M = IKH P IKH', as A = IKH P and M' = IKH A', where IKH's rows off the `free` columns are unit rows."""
+    _unit_rows_product(IKH, P, free, A)
+    _unit_rows_product(IKH, A.T, free, M.T)
+
+
+@njit(cache=True)
+def _unit_rows_product(U, B, free, out) -> None:
+    """out = U B for U whose rows off `free` are unit rows: those rows of out are B's (the same sums, without
+    their zero terms)."""
+    d = B.shape[0]
+    for i in range(d):
+        for j in range(B.shape[1]):
+            if not free[i]:
+                out[i, j] = B[i, j]
+                continue
+            acc = 0.0
+            for k in range(d):
+                acc += U[i, k] * B[k, j]
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def _matmul_t(a, b, out) -> None:
+    """out = a b'."""
+    for i in range(a.shape[0]):
+        for j in range(b.shape[0]):
+            acc = 0.0
+            for k in range(a.shape[1]):
+                acc += a[i, k] * b[j, k]
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def _solve_in_place(S, Z) -> None:
+    """Z = S^-1 Z by Gaussian elimination with partial pivoting (S is overwritten)."""
+    n, m = S.shape[0], Z.shape[1]
+    for c in range(n):
+        p = c
+        for i in range(c + 1, n):
+            if abs(S[i, c]) > abs(S[p, c]):
+                p = i
+        if p != c:
+            for k in range(n):
+                S[c, k], S[p, k] = S[p, k], S[c, k]
+            for k in range(m):
+                Z[c, k], Z[p, k] = Z[p, k], Z[c, k]
+        for i in range(c + 1, n):
+            f = S[i, c] / S[c, c]
+            for k in range(c, n):
+                S[i, k] -= f * S[c, k]
+            for k in range(m):
+                Z[i, k] -= f * Z[c, k]
+    for c in range(n - 1, -1, -1):
+        for k in range(m):
+            acc = Z[c, k]
+            for j in range(c + 1, n):
+                acc -= S[c, j] * Z[j, k]
+            Z[c, k] = acc / S[c, c]
+
+
+@njit(cache=True)
+def offset_votes_kernel(proj, valid, labels, boxes, label, keep, search_px):
+    """`camera_health.offset_votes`: centre differences (K, 2) of the same-class pairs of similar height within
+    `search_px` of valid projections proj (C, N, 4) (track labels (N,)) and kept detections boxes (C, D, 4)
+    (label, keep (C, D)), ordered by camera, projection, detection; and the camera of each (K,)."""
+    C, N, D = proj.shape[0], proj.shape[1], boxes.shape[1]
+    out = np.empty((C * N * D, 2))
+    cam = np.empty(C * N * D, dtype=np.int64)
+    k = 0
+    for c in range(C):
+        for n in range(N):
+            if not valid[c, n]:
+                continue
+            px, py = (proj[c, n, 0] + proj[c, n, 2]) / 2, (proj[c, n, 1] + proj[c, n, 3]) / 2
+            hp = _nan_max(proj[c, n, 3] - proj[c, n, 1], 1e-6)
+            for d in range(D):
+                if not keep[c, d] or label[c, d] != labels[n]:
+                    continue
+                ratio = (boxes[c, d, 3] - boxes[c, d, 1]) / hp
+                dx = (boxes[c, d, 0] + boxes[c, d, 2]) / 2 - px
+                dy = (boxes[c, d, 1] + boxes[c, d, 3]) / 2 - py
+                if ratio > 0.6 and ratio < 1.6 and abs(dx) < search_px and abs(dy) < search_px:
+                    out[k, 0], out[k, 1], cam[k] = dx, dy, c
+                    k += 1
+    return out[:k].copy(), cam[:k].copy()
+
+
+@njit(cache=True)
+def coarse_offsets_kernel(d, cam, C, n, bin_px):
+    """`camera_health.coarse_offsets` of votes d (K, 2) of cameras cam (K,): per camera, bins of `bin_px`
+    (2 n per axis, the outer ones open-ended), the first best cyclic 3 x 3 block, the mean of its votes (summed
+    in vote order) where the camera has 3 votes and 3 in the block, else 0. Returns (C, 2)."""
+    side = 2 * n + 2
+    K = len(cam)
+    idx = np.empty((K, 2), dtype=np.int64)
+    grid = np.zeros((C, side, side), dtype=np.int64)
+    votes = np.zeros(C, dtype=np.int64)
+    for k in range(K):
+        for a in range(2):
+            idx[k, a] = min(max(int(np.floor(d[k, a] / bin_px)) + n, 0), 2 * n - 1) + 1
+        grid[cam[k], idx[k, 0], idx[k, 1]] += 1
+        votes[cam[k]] += 1
+    best = np.zeros((C, 2), dtype=np.int64)
+    for c in range(C):
+        top = -1
+        for i in range(side):
+            for j in range(side):
+                total = 0
+                for di in range(-1, 2):
+                    for dj in range(-1, 2):
+                        total += grid[c, (i + di) % side, (j + dj) % side]
+                if total > top:
+                    top, best[c, 0], best[c, 1] = total, i, j
+    count = np.zeros(C, dtype=np.int64)
+    total = np.zeros((C, 2))
+    for k in range(K):
+        c = cam[k]
+        if abs(idx[k, 0] - best[c, 0]) <= 1 and abs(idx[k, 1] - best[c, 1]) <= 1:
+            count[c] += 1
+            total[c, 0] += d[k, 0]
+            total[c, 1] += d[k, 1]
+    out = np.zeros((C, 2))
+    for c in range(C):
+        if votes[c] >= 3 and count[c] >= 3:
+            out[c, 0], out[c, 1] = total[c, 0] / count[c], total[c, 1] / count[c]
     return out

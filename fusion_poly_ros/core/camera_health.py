@@ -32,7 +32,7 @@ from .assignment import match_image_boxes
 from .config import HealthSettings
 from .geometry import corners
 from .kernels import coarse_offsets_kernel, offset_votes_kernel
-from .projection import project_into
+from .projection import at_camera_stamps, camera_arrays, project_into
 from .types import CameraView
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
@@ -98,8 +98,7 @@ class CameraHealth:
         n = self.s.window
         cameras = self._due(cameras, stamp)
         states = [self.cameras.setdefault(c.name, CameraHealthState(focal=float(c.K[0, 0]))) for c in cameras]
-        shifted = np.repeat(boxes[None], len(cameras), axis=0)       # each camera sees the boxes at its stamp
-        shifted[:, :, :2] += velocity[None] * (np.array([c.stamp for c in cameras]) - stamp)[:, None, None]
+        shifted = at_camera_stamps(boxes, velocity, cameras, stamp)
         proj, valid = project_into(shifted, [corrected_view(c, st.candidate) for c, st in zip(cameras, states)])
         pairs = camera_pairs(cameras, shifted, labels, proj, valid, self.s, [st.votes for st in states])
         for st, p in zip(states, pairs):
@@ -331,7 +330,7 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     sees one object per tick still finds it)."""
     if not boxes.shape[1] or not len(cameras):
         return [Pairs.empty() for _ in cameras]
-    size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64)
+    size = camera_arrays(cameras)[2]
     valid = valid & ~_touches_border(proj, size[:, None])
     expected = valid.sum(axis=1)
     dets = PaddedDets.of(cameras, size)
@@ -356,8 +355,8 @@ def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, matches: li
     cam = np.concatenate([np.full(len(r), k) for k, (r, _) in enumerate(matches)])
     rows = np.concatenate([r for r, _ in matches])
     b = np.concatenate([c.dets.boxes[j] for c, (_, j) in zip(cameras, matches)])
-    K = np.array([c.K for c in cameras])
-    centre, ok = _stated_centres(boxes[cam, rows], np.array([c.world_to_cam for c in cameras])[cam], K[cam])
+    K, T, _ = camera_arrays(cameras)
+    centre, ok = _stated_centres(boxes[cam, rows], T[cam], K[cam])
     det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2
     extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
     noise = (s.noise_px + s.noise_rel * extent) / K[cam, 0, 0]

@@ -8,7 +8,7 @@ import numpy as np
 
 from .assignment import assign, match_image_boxes
 from .geometry import agiou_3d_pairs, agiou_bev_pairs, center_distance
-from .projection import project_into
+from .projection import at_camera_stamps, project_into
 from .types import CameraView, Detections2D, Detections3D
 
 
@@ -70,10 +70,7 @@ def project_tracks(track_boxes: np.ndarray, track_velocity: np.ndarray, cameras:
                    stamp: float, time_shift: bool, integer: bool) -> tuple[np.ndarray, np.ndarray]:
     """The tracks' image boxes (C, N, 4) and validity (C, N) in each camera, with time_shift at the camera's own
     stamp (the box moved by its velocity times camera stamp - `stamp`)."""
-    boxes = track_boxes
-    if time_shift:                                      # (C, N, 7): each camera sees the tracks at its stamp
-        boxes = np.repeat(track_boxes[None], len(cameras), axis=0)
-        boxes[:, :, :2] += track_velocity * np.array([cam.stamp - stamp for cam in cameras])[:, None, None]
+    boxes = at_camera_stamps(track_boxes, track_velocity, cameras, stamp) if time_shift else track_boxes
     return project_into(boxes, cameras, integer)
 
 

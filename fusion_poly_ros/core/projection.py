@@ -124,6 +124,15 @@ def camera_arrays(cameras: Sequence[CameraView]) -> tuple[np.ndarray, np.ndarray
     return K, T, size
 
 
+def at_camera_stamps(boxes: np.ndarray, velocity: np.ndarray, cameras: Sequence[CameraView],
+                     stamp: float) -> np.ndarray:
+    """(C, N, 7) the boxes (N, 7) as each camera sees them at its own stamp: moved by their velocities (N, 2)
+    times the camera's stamp - `stamp`."""
+    out = np.repeat(boxes[None], len(cameras), axis=0)
+    out[:, :, :2] += velocity * np.array([cam.stamp - stamp for cam in cameras])[:, None, None]
+    return out
+
+
 def project_into(boxes: np.ndarray, cameras: Sequence[CameraView], integer: bool = False):
     """`project_boxes_multi` into the given cameras: boxes (N, 7), or (C, N, 7) per camera."""
     K, T, size = camera_arrays(cameras)

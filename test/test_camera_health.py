@@ -150,6 +150,19 @@ def test_offset_votes_pair_valid_projections_with_detections_of_their_class_and_
     np.testing.assert_array_equal(voter, [0])
 
 
+def test_offset_votes_keep_every_vote_when_there_are_more_than_its_first_buffer_holds():
+    proj = np.array([[[400.0, 400.0, 500.0, 500.0]]])                  # one camera, one track
+    shift = np.arange(40.0)                                           # 40 votes against a first buffer of 16
+    det = np.stack([400.0 + shift, 400.0 - shift, 500.0 + shift, 500.0 - shift], axis=1)
+    cam, _ = _front()
+    view = CameraView("CAM_FRONT", 0.0, cam["K"], np.eye(4), cam["width"], cam["height"],
+                      Detections2D(det, np.ones(40), np.full(40, CAR)))
+    dets = PaddedDets.of([view], np.array([[1600.0, 900.0]]))
+    votes, voter = offset_votes(proj, np.array([[True]]), np.array([CAR]), dets, SETTINGS)
+    np.testing.assert_array_equal(votes, np.stack([shift, -shift], axis=1))
+    np.testing.assert_array_equal(voter, np.zeros(40))
+
+
 def test_coarse_offsets_are_the_mean_vote_of_each_cameras_best_block_of_bins():
     cluster = np.array([[40.1, -20.3], [41.0, -19.0], [39.5, -21.0]])
     far = np.array([[200.0, 200.0], [-300.0, 10.0]])

@@ -485,8 +485,8 @@ def offset_votes_kernel(proj, valid, labels, boxes, label, keep, search_px):
     `search_px` of valid projections proj (C, N, 4) (track labels (N,)) and kept detections boxes (C, D, 4)
     (label, keep (C, D)), ordered by camera, projection, detection; and the camera of each (K,)."""
     C, N, D = proj.shape[0], proj.shape[1], boxes.shape[1]
-    out = np.empty((C * N * D, 2))
-    cam = np.empty(C * N * D, dtype=np.int64)
+    out = np.empty((max(C * N, 16), 2))         # grown when full: a few votes per projection, not one per pair
+    cam = np.empty(len(out), dtype=np.int64)
     k = 0
     for c in range(C):
         for n in range(N):
@@ -501,9 +501,19 @@ def offset_votes_kernel(proj, valid, labels, boxes, label, keep, search_px):
                 dx = (boxes[c, d, 0] + boxes[c, d, 2]) / 2 - px
                 dy = (boxes[c, d, 1] + boxes[c, d, 3]) / 2 - py
                 if ratio > 0.6 and ratio < 1.6 and abs(dx) < search_px and abs(dy) < search_px:
+                    if k == len(out):
+                        out, cam = _grown(out), _grown(cam)
                     out[k, 0], out[k, 1], cam[k] = dx, dy, c
                     k += 1
     return out[:k].copy(), cam[:k].copy()
+
+
+@njit(cache=True)
+def _grown(a):
+    """`a` copied into an array twice as long (along axis 0)."""
+    out = np.empty((2 * a.shape[0],) + a.shape[1:], dtype=a.dtype)
+    out[:a.shape[0]] = a
+    return out
 
 
 @njit(cache=True)

@@ -269,7 +269,17 @@ def warm_up() -> None:
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
                         np.ones((1, 1, 4)), np.zeros((1, 1), dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0)
     coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
+    _warm_motion()
     _warm = True
+
+
+def _warm_motion() -> None:
+    """The tracker's Kalman kernels (motion_kernels.py), on one CV track."""
+    from .motion_kernels import predict_kernel, update_kernel
+    X, P, label = np.zeros((1, 13)), np.ones((1, 13, 13)), np.zeros(1, dtype=np.int64)
+    model = label
+    predict_kernel(X, P, label, model, np.ones((1, 13)), 0.1, 1.0, True)
+    update_kernel(X, P, np.zeros(1, dtype=np.int64), np.zeros((1, 9)), label, model, np.ones((1, 9)))
 
 
 @njit(cache=True)

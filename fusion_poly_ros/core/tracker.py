@@ -8,12 +8,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels, motion
+from .motion_kernels import predict_kernel, update_kernel
 from .config import TrackerConfig
 from .facm import match_3d, match_projected, project_tracks
 from .camera_update import CameraUpdateSettings, RowViews, image_update_rows
 from .fate import Lifecycle
 from .gaam import refine
-from .kalman import kf_predict_cov, kf_update
 from .camera_health import CameraHealth
 from .coverage import covered
 from .preprocess import fuse, scale_nms_index, score_mask, validate_2d, validate_3d
@@ -68,7 +68,7 @@ class FusionPolyTracker:
         self.params = config.classes
         self.life = Lifecycle(config)
         self.gaam = config.gaam
-        self._noise = self._noise_tables()
+        self._q, self._r, self._p0 = self._noise_tables()
         f = config.fate
         self._camera_noise = CameraUpdateSettings(np.sqrt(f.gamma) * f.camera_pixel_std,
                                                   np.sqrt(f.gamma) * self.params.camera_rel_std,
@@ -166,13 +166,7 @@ class FusionPolyTracker:
         official = self.cfg.official.sync_covariance
         grow_cov = tick.sync or not official
         q_scale = 1.0 if official else dt / self.cfg.timing.q_reference_dt
-        for model, idx in self._model_groups():
-            d = motion.STATE_DIM[model]
-            X, F = motion.predict(model, tr.X[idx, :d], dt)
-            tr.X[idx, :d] = X
-            if grow_cov:
-                Q = self._noise[model][0][tr.label[idx]] * q_scale
-                tr.P[idx, :d, :d] = kf_predict_cov(tr.P[idx, :d, :d], F, Q)
+        predict_kernel(tr.X, tr.P, tr.label, self._class_model, self._q, float(dt), q_scale, grow_cov)
         self._prior = self._track_output(np.arange(len(tr)))     # the predicted boxes, for the tick's matches
         tr.covered = self._track_coverage(self._prior[0], cameras)
         tr.score = self.life.predict(tr.score, tr.label, tick.sync, self._e, tr.covered)
@@ -288,13 +282,7 @@ class FusionPolyTracker:
             return
         tr = self.tracks
         z = np.concatenate([dets.boxes[:, :6], dets.velocity, dets.boxes[:, 6:7]], axis=1)
-        for model, sel in self._model_groups(rows):
-            r, d = rows[sel], motion.STATE_DIM[model]
-            z_hat, H = motion.measure(model, tr.X[r, :d])
-            R = self._noise[model][1][tr.label[r]]
-            X, P = kf_update(tr.X[r, :d], tr.P[r, :d, :d], z[sel], z_hat, H, R, motion.YAW_INDEX[model])
-            tr.X[r, :d] = X
-            tr.P[r, :d, :d] = P
+        update_kernel(tr.X, tr.P, rows, z, tr.label, self._class_model, self._r)
         tr.score[rows] = self.life.observe_3d(tr.score[rows], dets.score, s2d, tr.label[rows], tr.covered[rows])
         self._record_hit(rows, kind)
 
@@ -357,8 +345,7 @@ class FusionPolyTracker:
         for model, sel in self._groups_of(dets.label):
             d = motion.STATE_DIM[model]
             new.X[sel, :d] = motion.init_state(model, dets.boxes[sel], dets.velocity[sel])
-            p0 = self._noise[model][2][dets.label[sel]]
-            new.P[sel[:, None], np.arange(d), np.arange(d)] = p0
+        new.P[:, np.arange(DMAX), np.arange(DMAX)] = self._p0[dets.label]
         raw = self.cfg.official.raw_birth_score
         new.out_score = dets.score.copy() if raw else new.score.copy()
         self.tracks.append(new)
@@ -399,13 +386,15 @@ class FusionPolyTracker:
         for mi in np.unique(models):
             yield motion.MODELS[mi], np.flatnonzero(models == mi)
 
-    def _noise_tables(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Per model: (Q, R, P0) diagonals stacked per class, indexable by label."""
-        out = {}
-        for model in set(self.params.motion_model):
-            per_class = [motion.noise(model, c) for c in CLASSES]
-            out[model] = tuple(np.stack([pc[i] for pc in per_class]) for i in range(3))
-        return out
+    def _noise_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per class, of its motion model: the diagonals of Q (C, DMAX), R (C, 9) and P0 (C, DMAX), zero past
+        the model's dimension."""
+        n = len(CLASSES)
+        q, r, p0 = np.zeros((n, DMAX)), np.zeros((n, motion.MEAS_DIM)), np.zeros((n, DMAX))
+        for c, (name, model) in enumerate(zip(CLASSES, self.params.motion_model)):
+            d = motion.STATE_DIM[model]
+            q[c, :d], r[c], p0[c, :d] = motion.noise(model, name)
+        return q, r, p0
 
     def _timed(self, name: str, fn, *args):
         t0 = time.perf_counter()

@@ -283,6 +283,24 @@ def test_to_output_world_velocity():
     np.testing.assert_allclose(to_output("CA", ca)[1], [[1.5, -0.5]])
 
 
+def test_to_output_rows_equals_to_output_per_model():
+    """Mixed models in one padded stack, shuffled: each row's box and velocity as its own model gives them."""
+    rng = np.random.default_rng(11)
+    stacks = [_random_states(m, 9, rng, turn=i < len(MODELS)) for i, m in enumerate(MODELS * 2)]
+    models = np.repeat(np.tile(np.arange(len(MODELS)), 2), 9)
+    X = np.full((len(models), max(STATE_DIM.values())), np.nan)     # padding must not leak into the output
+    for k, part in enumerate(stacks):
+        X[9 * k: 9 * k + 9, : part.shape[1]] = part
+    order = rng.permutation(len(X))
+    boxes, vel = motion.to_output_rows(models[order], X[order])
+    for k, part in enumerate(stacks):
+        at = np.argsort(order)[9 * k: 9 * k + 9]
+        ref_boxes, ref_vel = to_output(MODELS[models[9 * k]], part)
+        np.testing.assert_array_equal(boxes[at], ref_boxes)
+        np.testing.assert_array_equal(vel[at], ref_vel)
+    assert motion.to_output_rows(np.zeros(0, np.int64), np.zeros((0, 13)))[1].shape == (0, 2)
+
+
 def test_measure_ctrv_hand_computed():
     X = np.array([[1.0, 2, 3, 4, 5, 6, 2.0, np.pi / 6, 0.3]])
     z, H = measure("CTRV", X)

@@ -22,7 +22,7 @@ from fusion_poly_ros.core.types import CLASSES
 
 __all__ = [
     "MODELS", "STATE_DIM", "MEAS_DIM", "YAW_INDEX", "OMEGA_EPS", "BETA_EPS",
-    "init_state", "predict", "measure", "to_output", "noise",
+    "init_state", "predict", "measure", "to_output", "to_output_rows", "noise",
     "kf_predict_cov", "kf_update", "wrap_angle",
 ]
 
@@ -252,6 +252,9 @@ _MODELS: dict[str, _Model] = {
 MODELS: tuple[str, ...] = tuple(_MODELS)
 STATE_DIM: dict[str, int] = {name: m.dim for name, m in _MODELS.items()}
 YAW_INDEX: dict[str, int] = {name: m.yaw for name, m in _MODELS.items()}
+_YAW_COLUMNS = np.array([m.yaw for m in _MODELS.values()])
+_LINEAR = np.isin(MODELS, ("CV", "CA"))
+_BICYCLE = MODELS.index("BICYCLE")
 
 
 def _model(model: str) -> _Model:
@@ -312,6 +315,20 @@ def to_output(model: str, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     m = _model(model)
     X = _states(model, X)
     return np.column_stack([X[:, :6], X[:, m.yaw]]), m.velocity(X)
+
+
+def to_output_rows(models: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`to_output` of rows of different models: models (N,) indices into MODELS, X (N, D) states padded to
+    any D at least their model's dimension. The same values as `to_output` per model."""
+    models, X = np.asarray(models), np.asarray(X, dtype=np.float64)
+    yaw = X[np.arange(len(X)), _YAW_COLUMNS[models]]
+    slip = np.zeros(len(X))
+    bicycle = models == _BICYCLE
+    if bicycle.any():
+        slip[bicycle] = _slip(X[bicycle])
+    ang = yaw + slip
+    heading = X[:, 6, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    return np.column_stack([X[:, :6], yaw]), np.where(_LINEAR[models, None], X[:, 6:8], heading)
 
 
 def noise(model: str, class_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

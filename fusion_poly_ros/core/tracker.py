@@ -358,8 +358,9 @@ class FusionPolyTracker:
         tr.score_sum += w * tr.score
         tr.n_records += w
         dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label, tr.covered) & ~born
-        self.stats["tracks_ended"] += int(dead.sum())
-        tr.keep(~dead)
+        if dead.any():
+            self.stats["tracks_ended"] += int(dead.sum())
+            tr.keep(~dead)
         confirmed = tr.hits >= self.life.min_hit[tr.label]
         report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate.punish_num))
         boxes, vel = self._track_output(report)
@@ -370,15 +371,9 @@ class FusionPolyTracker:
                       tr.age[report].copy(), tr.hits[report].copy(), tr.kind[report].copy())
 
     def _track_output(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        boxes, vel = np.zeros((len(idx), 7)), np.zeros((len(idx), 2))
-        for model, sel in self._model_groups(idx):
-            d = motion.STATE_DIM[model]
-            boxes[sel], vel[sel] = motion.to_output(model, self.tracks.X[idx[sel], :d])
-        return boxes, vel
-
-    def _model_groups(self, rows: np.ndarray | None = None):
-        """(model name, positions into `rows`) per motion model present (all tracks if rows is None)."""
-        return self._groups_of(self.tracks.label if rows is None else self.tracks.label[rows])
+        """Boxes (n, 7) and velocities (n, 2) of tracks `idx`."""
+        tr = self.tracks
+        return motion.to_output_rows(self._class_model[tr.label[idx]], tr.X[idx])
 
     def _groups_of(self, labels: np.ndarray):
         """(model name, positions into `labels`) per motion model of those classes."""

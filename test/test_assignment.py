@@ -176,3 +176,33 @@ def test_image_cost_kernel_equals_gated_numpy_iou_bit_for_bit():
     assert got[0, 0] == pytest.approx(6 / 7) and got[3, 3] == 0.0
     assert np.isinf(got[la[:, None] != lb[None, :]]).all()
     np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def test_square_lap_kernel_solves_a_hand_case_and_reports_infeasible():
+    """[[4, 1, 3], [2, 0, 5], [3, 2, 2]]: the optimum 1 + 2 + 2 = 5 is rows -> columns (1, 0, 2); a matrix whose
+    row 1 is all +inf has no perfect matching."""
+    from fusion_poly_ros.core.kernels import square_lap_kernel
+    cols, feasible = square_lap_kernel(np.array([[4.0, 1, 3], [2, 0, 5], [3, 2, 2]]))
+    assert feasible and cols.tolist() == [1, 0, 2]
+    _, feasible = square_lap_kernel(np.array([[1.0, 2.0], [np.inf, np.inf]]))
+    assert not feasible
+
+
+@pytest.mark.parametrize("kind", ["uniform", "ties", "sparse_ties", "mostly_inf"])
+def test_square_lap_kernel_equals_scipy_including_ties(kind):
+    """The compiled solver returns scipy.optimize.linear_sum_assignment's matching itself (not only one of equal
+    cost) on 1500 random feasible matrices: integer costs with many ties, and up to 80 % forbidden (+inf) pairs."""
+    from scipy.optimize import linear_sum_assignment
+    from fusion_poly_ros.core.kernels import square_lap_kernel
+    rng = np.random.default_rng(["uniform", "ties", "sparse_ties", "mostly_inf"].index(kind))
+    for _ in range(1500):
+        n = int(rng.integers(1, 30))
+        cost = {"uniform": lambda: rng.random((n, n)),
+                "ties": lambda: rng.integers(0, 4, (n, n)).astype(float),
+                "sparse_ties": lambda: np.where(rng.random((n, n)) < 0.6, np.inf, rng.integers(0, 3, (n, n)) / 2),
+                "mostly_inf": lambda: np.where(rng.random((n, n)) < 0.8, np.inf, np.round(rng.random((n, n)), 2)),
+                }[kind]()
+        cost[np.arange(n), rng.permutation(n)] = rng.integers(0, 3, n) / 2     # one finite perfect matching
+        cols, feasible = square_lap_kernel(cost)
+        assert feasible
+        np.testing.assert_array_equal(cols, linear_sum_assignment(cost)[1])

@@ -4,11 +4,8 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-from .kernels import dense_square, eligible_pairs, image_cost_kernel
+from .kernels import dense_square, eligible_pairs, image_cost_kernel, square_lap_kernel
 
 MAX_PAIRS = 5000      # eligible pairs per solve (nuScenes density: <= 100, 3x density: <= 330)
 DENSE_MAX = 600       # rows + columns up to which the dense solver is used (3x nuScenes density: <= 430)
@@ -58,8 +55,12 @@ def _limits(limit, n: int) -> np.ndarray:
 
 def _solve_dense(big: np.ndarray, nr: int, nc: int):
     """Solve the (R+C)-square matrix of `kernels.dense_square`: real pairs top-left, real-to-dummy pairs on
-    two diagonals at limit/2, dummy-to-dummy zeros."""
-    ri, ci = linear_sum_assignment(big)
+    two diagonals at limit/2, dummy-to-dummy zeros (compiled: `kernels.square_lap_kernel`, the matching of scipy's
+    linear_sum_assignment without importing scipy.optimize, ~0.5 s of the node's start)."""
+    ci, feasible = square_lap_kernel(big)
+    if not feasible:
+        raise ValueError("assign: no full matching (a row or column without a finite dummy limit)")
+    ri = np.arange(len(ci))
     real = (ri < nr) & (ci < nc)
     return ri[real], ci[real]
 
@@ -67,7 +68,10 @@ def _solve_dense(big: np.ndarray, nr: int, nc: int):
 def _solve_sparse(cost: np.ndarray, eligible: np.ndarray, row_dummy: np.ndarray, col_dummy: np.ndarray):
     """The same problem on its sparse graph: eligible pairs, each row's and column's dummy, and a dummy-to-dummy
     edge per eligible pair (all a full matching needs). Weights are shifted by 1 (every full matching has
-    R + C edges, so the optimum is unchanged; no edge weighs 0)."""
+    R + C edges, so the optimum is unchanged; no edge weighs 0). Only problems beyond 3x nuScenes density come
+    here, so scipy.sparse is imported on first use (a few hundred ms once), not at the node's start."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
     nr, nc = cost.shape
     i, j = np.nonzero(eligible)
     ar_r, ar_c = np.arange(nr), np.arange(nc)

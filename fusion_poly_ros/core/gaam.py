@@ -13,8 +13,6 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.optimize import least_squares
 
 from .config import GaamSettings
 from .geometry import corners, iou_2d_pairs
@@ -131,6 +129,9 @@ def refine(mix: Detections3D, box2d: np.ndarray, cam_index: np.ndarray, cameras:
 
 
 def _solve_trf(prob: _Problem, k: int, d: int, max_nfev: int) -> np.ndarray:
+    """scipy's trust-region solver (the official profile); scipy is imported here, off the node's start."""
+    import scipy.sparse as sp
+    from scipy.optimize import least_squares
     sparsity = sp.kron(sp.eye(k, format="csr"), np.ones((1 + d, d)), format="csr")
     sol = least_squares(prob.residuals, np.zeros(k * d), jac_sparsity=sparsity, method="trf",
                         diff_step=1e-6, max_nfev=max_nfev, ftol=1e-6, xtol=1e-6, gtol=1e-8)

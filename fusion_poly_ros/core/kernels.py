@@ -264,6 +264,7 @@ def warm_up() -> None:
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
+    square_lap_kernel(np.zeros((1, 1)))
     image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
                      np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
@@ -329,6 +330,64 @@ def dense_square(cost, eligible, rows, cols, row_limit, col_limit):
         for b in range(nc):
             big[nr + a, b] = col_limit[cols[a]] / 2 if a == b else np.inf
     return big
+
+
+@njit(cache=True)
+def square_lap_kernel(cost):
+    """Minimum-cost perfect matching of a square matrix (+inf: forbidden) by shortest augmenting paths with
+    potentials (Jonker-Volgenant, as in Crouse 2016); returns (column of each row, feasible). Rows are augmented
+    in order; Dijkstra scans the free columns from the last one down and, among columns at the same distance,
+    takes the first unmatched one, so ties resolve as in scipy's linear_sum_assignment."""
+    n = cost.shape[0]
+    u, v = np.zeros(n), np.zeros(n)
+    col_of, row_of = np.full(n, -1), np.full(n, -1)
+    dist, parent = np.empty(n), np.empty(n, dtype=np.int64)
+    todo = np.empty(n, dtype=np.int64)
+    row_seen, col_seen = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    for start in range(n):
+        dist[:] = np.inf
+        parent[:] = -1
+        row_seen[:] = False
+        col_seen[:] = False
+        for k in range(n):
+            todo[k] = n - 1 - k
+        left, reach, i, end = n, 0.0, start, -1
+        while end < 0:
+            row_seen[i] = True
+            best, at = np.inf, -1
+            for k in range(left):
+                j = todo[k]
+                d = reach + cost[i, j] - u[i] - v[j]
+                if d < dist[j]:
+                    parent[j], dist[j] = i, d
+                if dist[j] < best or (dist[j] == best and row_of[j] < 0):
+                    best, at = dist[j], k
+            if best == np.inf:
+                return col_of, False
+            reach = best
+            j = todo[at]
+            col_seen[j] = True
+            left -= 1
+            todo[at] = todo[left]
+            if row_of[j] < 0:
+                end = j
+            else:
+                i = row_of[j]
+        u[start] += reach
+        for r in range(n):
+            if row_seen[r] and r != start:
+                u[r] += reach - dist[col_of[r]]
+        for c in range(n):
+            if col_seen[c]:
+                v[c] -= reach - dist[c]
+        j = end
+        while True:
+            i = parent[j]
+            row_of[j] = i
+            col_of[i], j = j, col_of[i]
+            if i == start:
+                break
+    return col_of, True
 
 
 @njit(cache=True)

@@ -1,6 +1,7 @@
 """Batched Kalman-filter steps shared by every motion model.
 
 All functions work on a stack of N independent filters: states X (N, d), covariances P (N, d, d).
+`kf_predict_cov` and `kf_update` are the reference of the tracker's compiled motion_kernels.py.
 """
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """Vectorised motion models CV, CA, CTRV, CTRA and BICYCLE (Poly-MOT / Fusion-Poly style).
 
-Every function handles N tracks of one model at once: states X (N, d), dt scalar or (N,).
+Every function handles N tracks of one model at once: states X (N, d), dt scalar or (N,). The tracker steps
+and updates its tracks with the compiled motion_kernels.py; `predict` and `measure` are their reference.
 The measurement of every model is z = [x, y, z, w, l, h, vx, vy, yaw] (MEAS_DIM = 9).
 
 State layouts:

@@ -41,6 +41,7 @@ association:
 
 fate:
   camera_motion_update: false  # async 2D matches update position and velocity in the image plane (official: off)
+  camera_update_verified: false  # ... only from cameras whose pairs back their extrinsic (camera health)
   gamma: 1.0               # gamma in R = gamma C of that update (the official 1e12, "a huge constant", makes it a no-op)
   camera_pixel_std: 1.5    # C: per-bound std = camera_pixel_std + camera_rel_std[class] * box extent, in px
   camera_gate_probability: 0.99  # chi-square gate of the image-plane update (Mahalanobis distance of the bounds)
@@ -74,6 +75,7 @@ camera_health:             # online extrinsic correction and exclusion per camer
   max_correction_deg: 20.0 # larger ones are not trusted
   fit_excluded: true       # an excluded camera (judged on 5 pairs of 2 tracks) is corrected by any fit
                            # explaining its pairs (median <= fit_sigma), without min_tracks or the held-out test
+  border_pairs: false      # boxes cut by the image border also pair, through their uncut edges
 
 classes:
   bicycle:

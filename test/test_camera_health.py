@@ -285,3 +285,75 @@ def test_a_20_hz_lidar_spreads_the_cameras_one_per_tick_each_every_interval():
     for n, t in stamps.items():
         gaps = np.diff(t)
         assert gaps.min() >= SETTINGS.interval - 1e-9 and gaps[1:].max() <= SETTINGS.interval + 1e-9, (n, gaps)
+
+
+def test_edge_points_take_per_axis_the_centre_or_the_bound_the_border_cuts_in_neither_box():
+    size = np.array([1600.0, 900.0])
+    a = np.array([[0.0, 100.0, 300.0, 400.0],           # cut on the left (in a): x2, centre in y
+                  [500.0, 600.0, 700.0, 895.0],         # b cut at the bottom: y1, centre in x
+                  [1.0, 100.0, 1599.0, 500.0],          # cut on both x sides
+                  [1500.0, 0.0, 1600.0, 200.0]])        # cut on the right and the top: x1, y2
+    b = np.array([[10.0, 110.0, 310.0, 390.0],
+                  [505.0, 610.0, 705.0, 900.0],
+                  [0.0, 100.0, 1600.0, 500.0],
+                  [1490.0, 5.0, 1598.0, 210.0]])
+    pa, pb, ok = camera_health.edge_points(a, b, size)
+    np.testing.assert_array_equal(ok, [True, True, False, True])
+    np.testing.assert_array_equal(pa[ok], [[300.0, 250.0], [600.0, 600.0], [1500.0, 200.0]])
+    np.testing.assert_array_equal(pb[ok], [[310.0, 250.0], [605.0, 610.0], [1490.0, 210.0]])
+
+
+def _border_stream(error_rotvec, ticks, seed=0):
+    """Per tick: CAM_FRONT's stated view (detections from the true camera, 1.5 px + 5 % box noise) of six cars
+    that straddle the left and right image borders at 8 to 30 m, each moving 1 m along its lane per tick:
+    every box is cut by the border."""
+    rng = np.random.default_rng(seed)
+    cam, true_w2c = _front()
+    E = np.eye(4)
+    E[:3, :3] = Rotation.from_rotvec(error_rotvec).as_matrix()
+    x0 = np.array([8.0, 12.0, 18.0, 10.0, 15.0, 24.0])
+    side = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+    for k in range(ticks):
+        x = x0 + (k % 5)
+        boxes = np.column_stack([x, side * 0.63 * x0, np.full(6, 0.8), np.full(6, 1.9), np.full(6, 4.5),
+                                 np.full(6, 1.6), np.zeros(6)])
+        box2d, valid = project_boxes(boxes, cam["K"], true_w2c, cam["width"], cam["height"])
+        size = np.abs(box2d[valid][:, 2:] - box2d[valid][:, :2])
+        det = box2d[valid] + rng.normal(0, 1, (int(valid.sum()), 4)) * np.tile(1.5 + 0.05 * size, 2)
+        limit = np.array([0.0, 0.0, cam["width"], cam["height"]])
+        det = np.where(np.abs(box2d[valid] - limit) < 1e-6, limit, det)          # cut bounds stay on the border
+        dets = Detections2D(det, np.full(len(det), 0.9), np.full(len(det), CAR))
+        view = CameraView("CAM_FRONT", 0.5 * k, cam["K"], E.T @ true_w2c, cam["width"], cam["height"], dets)
+        yield view, boxes, np.full(6, CAR), np.arange(6)
+
+
+def test_with_border_pairs_a_camera_that_sees_only_boxes_cut_by_the_border_is_corrected():
+    """Six cars cut by the image border, 3 degrees of yaw off: without border pairs the camera pairs none of
+    them (it stays `ok` with the wrong extrinsic); with them it pairs them through their uncut edges and is
+    corrected within 0.2 degrees. A correct camera seeing the same cars stays ok and uncorrected."""
+    error = np.radians([0.0, 3.0, 0.0])
+    health = CameraHealth(replace(SETTINGS, border_pairs=False))
+    assert set(_run(health, _border_stream(error, 12))) == {OK}
+    assert health.report()["CAM_FRONT"]["pairs"] == 0
+    assert SETTINGS.border_pairs                                            # shipped
+    health = CameraHealth(SETTINGS)
+    states = _run(health, _border_stream(error, 12))
+    assert states[-1] == CORRECTING and health.report()["CAM_FRONT"]["pairs"] > 30
+    assert _error_deg(health, error) < 0.2
+    health = CameraHealth(SETTINGS)
+    assert set(_run(health, _border_stream(np.zeros(3), 12))) == {OK}
+    assert health.report()["CAM_FRONT"]["pairs"] > 30 and health.cameras["CAM_FRONT"].correction_deg == 0.0
+
+
+def test_a_camera_is_verified_once_its_pairs_back_its_extrinsic():
+    """Not before its first pair, nor while excluded, nor while its pairs are off by more than exclude_sigma;
+    verified when correcting or ok with fitting pairs; every camera with camera health off."""
+    health = CameraHealth(SETTINGS)
+    assert not health.verified("CAM_FRONT")
+    _run(health, _stream(np.zeros(3), 1, seed=10, near=20.0, far=40.0, cars=3))
+    assert health.cameras["CAM_FRONT"].state == OK and health.verified("CAM_FRONT")
+    health, verified = CameraHealth(SETTINGS), []
+    for tick in _stream(np.radians([0.0, 3.0, 0.0]), 3, seed=10, near=20.0, far=40.0, cars=3):
+        verified.append((_run(health, [tick])[0], health.verified("CAM_FRONT")))
+    assert verified == [(OK, False), (EXCLUDED, False), (CORRECTING, True)]
+    assert CameraHealth(replace(SETTINGS, enabled=False)).verified("CAM_FRONT")

@@ -24,6 +24,7 @@ GONE = 5.0                          # s: the pedestrian leaves every sensor
 def _config(update: bool):
     raw = copy.deepcopy(default_config().raw)
     raw["fate"]["camera_motion_update"] = update
+    raw["fate"]["camera_update_verified"] = False        # the update from every camera (the filter: test_tracker)
     return from_dict(raw)
 
 

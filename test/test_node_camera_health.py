@@ -1,4 +1,4 @@
-"""Over DDS: a camera published with a wrong extrinsic is excluded, then corrected; /diagnostics carries each
+"""Over DDS: a camera published with a wrong extrinsic is corrected; /diagnostics carries each
 camera's state, reprojection error and correction, and /rosout has each state change exactly once."""
 from __future__ import annotations
 
@@ -64,9 +64,10 @@ def test_camera_states_on_diagnostics_and_each_change_logged_once(context, tmp_p
         assert float(cam["correction_deg"]) == pytest.approx(np.degrees(0.05), abs=0.2)
         assert float(cam["reprojection_px"]) < 3.0
         assert status["fusion_poly: camera CAM_BACK"]["state"] == "ok"
-        rig.spin_until(lambda: sum("camera CAM_FRONT: excluded -> correcting" in m for m in logs) >= 1)
-        assert sum("camera CAM_FRONT: ok -> excluded" in m for m in logs) == 1
-        assert sum("camera CAM_FRONT: excluded -> correcting" in m for m in logs) == 1
+        # 10 cars inside the image and 2 cut by its border (border pairs): 12 pairs at the first observation,
+        # enough for a fit, so the camera goes straight to correcting
+        rig.spin_until(lambda: sum("camera CAM_FRONT: ok -> correcting" in m for m in logs) >= 1)
+        assert sum("camera CAM_FRONT:" in m for m in logs) == 1
         assert not any("camera CAM_BACK:" in m for m in logs)
     finally:
         rig.close()

@@ -19,7 +19,8 @@ REPO = Path(__file__).resolve().parents[1]
 # every key in which the profile departs from nuscenes.yaml (docs/official_profile.md lists each with its effect)
 PROFILE_KEYS = {("official", "fixed_dt"), ("official", "sync_covariance"), ("official", "tick_records"),
                 ("official", "raw_birth_score"), ("official", "integer_pixels"), ("association", "camera_time_shift"),
-                ("switches", "coverage"), ("camera_health", "enabled"), ("fate", "camera_motion_update")}
+                ("switches", "coverage"), ("camera_health", "enabled"), ("fate", "camera_motion_update"),
+                ("fate", "camera_update_verified"), ("camera_health", "border_pairs")}
 PED = CLASS_INDEX["pedestrian"]
 LIMIT = 0.01        # cost limit on 1 - IoU2D of the integer-projection tests
 

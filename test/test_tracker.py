@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from fusion_poly_ros.core import motion
 from fusion_poly_ros.core.config import default_config, from_dict
@@ -98,9 +99,10 @@ def test_camera_motion_update_is_a_switch_on_in_the_shipped_config():
     seen[1, 1] += 0.3                                                       # the images see the pedestrian 0.3 m left
     ticks[1] = async_tick(0.25, seen, LABELS)
     assert default_config().fate.camera_motion_update and default_config().fate.gamma == 1.0
-    trk, on = _run(ticks)
-    assert trk.stats["camera_motion_updates"] > 0 and "camera_motion_updates_skipped" not in trk.stats
     raw = default_config().raw
+    raw["fate"]["camera_update_verified"] = False           # at 0.25 s no camera has pairs yet (tested below)
+    trk, on = _run(ticks, from_dict(raw))
+    assert trk.stats["camera_motion_updates"] > 0 and "camera_motion_updates_skipped" not in trk.stats
     raw["fate"]["camera_motion_update"] = False
     trk, off = _run(ticks, from_dict(raw))
     assert trk.stats["camera_motion_updates_skipped"] == 18 and "camera_motion_updates" not in trk.stats
@@ -118,7 +120,7 @@ def test_camera_motion_update_takes_its_own_matches_beyond_the_async_score_gate(
     seen[0, 1] += 0.5
     ticks[1] = async_tick(0.25, seen, LABELS)
     raw = default_config().raw
-    raw["fate"].update(camera_motion_update=True, gamma=1.0)
+    raw["fate"].update(camera_motion_update=True, gamma=1.0, camera_update_verified=False)
     moved = {}
     for limit in (0.7, 0.1):
         raw["fate"]["camera_match_limit"] = limit
@@ -127,6 +129,31 @@ def test_camera_motion_update_takes_its_own_matches_beyond_the_async_score_gate(
         assert _kinds(out[1])[0] == UpdateKind.PREDICTED                   # no async score match of the car
         moved[limit] = out[1].boxes[0, 1] - _truth(0.25)[0, 1]
     assert 0.05 < moved[0.7] < 0.5 and abs(moved[0.1]) < 0.02
+
+
+def test_with_camera_update_verified_only_cameras_whose_pairs_back_them_feed_the_camera_motion_update():
+    """CAM_FRONT's stated extrinsic is 8 degrees off (yaw), its 2D boxes come from the true one. At the first
+    async tick (0.25 s) no camera has pairs yet: with fate.camera_update_verified nothing is updated, without
+    it both matched tracks are. At 0.75 s CAM_BACK is verified by its pair (the truck) and CAM_FRONT is not
+    (it pairs nothing, as a camera without confident tracks in view would not): only the truck is updated."""
+    error = np.eye(4)
+    error[:3, :3] = Rotation.from_rotvec(np.radians([0.0, 8.0, 0.0])).as_matrix()
+    ticks = [replace(t, cameras=tuple(replace(c, world_to_cam=error @ c.world_to_cam) if c.name == "CAM_FRONT"
+                                      else c for c in t.cameras)) for t in _scene(with_async=True)[:4]]
+    raw = default_config().raw
+    assert raw["fate"]["camera_update_verified"] is True                   # shipped
+    updates = {}
+    for verified in (False, True):
+        raw["fate"]["camera_update_verified"] = verified
+        trk, counts = FusionPolyTracker(from_dict(raw)), []
+        for tick in ticks:
+            before = trk.stats["camera_motion_updates"]
+            trk.step(tick)
+            counts.append(trk.stats["camera_motion_updates"] - before)
+        updates[verified] = counts
+        assert trk.health.verified("CAM_BACK") and not trk.health.verified("CAM_FRONT")
+        assert trk.health.report()["CAM_FRONT"]["pairs"] == 0
+    assert updates[False] == [0, 2, 0, 2] and updates[True] == [0, 0, 0, 1]
 
 
 # ------------------------------------------------------------------ determinism and reset

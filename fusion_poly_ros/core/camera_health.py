@@ -7,7 +7,9 @@ differences), then boxes are matched by IoU at that offset.
 Each pair is kept as two viewing rays in the camera frame: u, through the centre of the track's projection
 with the stated extrinsic, and v, through the centre of the detected box, with its expected noise: a pixel
 floor plus a share of the box size (2D box noise and the track's own 3D error both grow with the box's size in
-the image, while a rotation error moves every box by the same angle). A small rotation C of the camera frame
+the image, while a rotation error moves every box by the same angle). Boxes cut by the image border (passing
+vehicles in a side camera) pair, with `border_pairs`, through points of their uncut edges, which a rotation
+moves as it moves a centre. A small rotation C of the camera frame
 (world_to_cam -> C world_to_cam) maps u onto v; it is fitted over the pairs of the last ticks by iteratively
 reweighted least squares (the weighted Wahba problem, solved in closed form by an SVD; Cauchy weights on the
 normalised residual |C u - v| / noise). Decisions use the median normalised residual of the kept pairs, and
@@ -18,7 +20,8 @@ and clearly beats the stated extrinsic), `excluded` (the reprojection error with
 large to trust, or the camera matches too few of the tracks it should see: it is left out of fusion, stage 3
 and async ticks, so its area counts as uncovered). A camera starts `ok`. With `fit_excluded`, an excluded camera
 whose pairs judge it (5 pairs of 2 tracks) is fitted on them and corrected by any fit that explains them: it is
-lost to fusion otherwise, so a fit from fewer tracks than `min_tracks` beats leaving it out.
+lost to fusion otherwise, so a fit from fewer tracks than `min_tracks` beats leaving it out. A camera is
+`verified` once its pairs back its extrinsic (the camera motion update may be limited to such cameras).
 """
 from __future__ import annotations
 
@@ -89,6 +92,17 @@ class CameraHealth:
                 out.append(corrected_view(cam, st.correction))
         return tuple(out)
 
+    def verified(self, name: str) -> bool:
+        """Whether the camera's pairs back its extrinsic: `correcting`, or `ok` with kept pairs whose median
+        normalised residual is within `exclude_sigma` (a camera without pairs may be degrees off). Every camera
+        counts as verified with camera health off."""
+        if not self.s.enabled:
+            return True
+        st = self.cameras.get(name)
+        if st is None or st.state == EXCLUDED or not len(st.u):
+            return False
+        return st.state == CORRECTING or _median_sigma(st.correction, st) <= self.s.exclude_sigma
+
     def observe(self, cameras: tuple[CameraView, ...], boxes: np.ndarray, labels: np.ndarray,
                 velocity: np.ndarray, stamp: float, ids: np.ndarray) -> None:
         """Add this sync tick's pairs (raw camera views; confident LiDAR-confirmed track boxes, their ids) and
@@ -100,9 +114,10 @@ class CameraHealth:
         states = [self.cameras.setdefault(c.name, CameraHealthState(focal=float(c.K[0, 0]))) for c in cameras]
         shifted = at_camera_stamps(boxes, velocity, cameras, stamp)
         proj, valid = project_into(shifted, [corrected_view(c, st.candidate) for c, st in zip(cameras, states)])
-        pairs = camera_pairs(cameras, shifted, labels, proj, valid, self.s, [st.votes for st in states])
+        pairs = camera_pairs(cameras, shifted, labels, proj, valid, self.s, [st.votes for st in states],
+                             np.stack([st.candidate for st in states]) if states else np.zeros((0, 3, 3)))
         for st, p in zip(states, pairs):
-            st.seen = (st.seen + [(p.expected, len(p.u))])[-self.s.rate_ticks:]
+            st.seen = (st.seen + [(p.expected, p.matched)])[-self.s.rate_ticks:]
             st.votes = (st.votes + [p.votes])[-self.s.rate_ticks:]
             if len(p.u):
                 st.u, st.v = np.vstack([st.u, p.u])[-n:], np.vstack([st.v, p.v])[-n:]
@@ -293,22 +308,24 @@ class Pairs(NamedTuple):
     noise: np.ndarray      # (K,) expected |u - v| (rad)
     rows: np.ndarray       # (K,) rows of the track boxes
     expected: int          # tracks projecting fully inside the image (with the correction)
+    matched: int           # of them, how many are paired (the match rate's count; border pairs come on top)
     votes: np.ndarray      # (M, 2) this tick's coarse offset votes
 
     @classmethod
     def empty(cls, expected: int = 0, votes: np.ndarray | None = None) -> "Pairs":
         """No pairs."""
-        return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), expected,
+        return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), expected, 0,
                    np.zeros((0, 2)) if votes is None else votes)
 
 
 class PaddedDets(NamedTuple):
-    """The cameras' 2D detections padded to one count D: boxes (C, D, 4), label (C, D) and `keep` (C, D), the
-    real boxes not cut by the image border."""
+    """The cameras' 2D detections padded to one count D: boxes (C, D, 4), label (C, D), `keep` (C, D), the
+    real boxes not cut by the image border, and `cut` (C, D), the real boxes it cuts."""
 
     boxes: np.ndarray
     label: np.ndarray
     keep: np.ndarray
+    cut: np.ndarray
 
     @classmethod
     def of(cls, cameras: Sequence[CameraView], size: np.ndarray) -> "PaddedDets":
@@ -318,34 +335,80 @@ class PaddedDets(NamedTuple):
         real = np.arange(max(count))[None, :] < np.array(count)[:, None]
         for k, cam in enumerate(cameras):
             boxes[k, :count[k]], label[k, :count[k]] = cam.dets.boxes, cam.dets.label
-        return cls(boxes, label, real & ~_touches_border(boxes, size[:, None]))
+        touches = _touches_border(boxes, size[:, None])
+        return cls(boxes, label, real & ~touches, real & touches)
 
 
 def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.ndarray, proj: np.ndarray,
-                 valid: np.ndarray, s: HealthSettings, past_votes: Sequence[list[np.ndarray]]) -> list[Pairs]:
+                 valid: np.ndarray, s: HealthSettings, past_votes: Sequence[list[np.ndarray]],
+                 candidates: np.ndarray) -> list[Pairs]:
     """Per camera, the matched (track, detection) pairs, given the boxes (C, N, 7) at the cameras' stamps and
-    their projections (proj, valid) with the cameras' candidate corrections, and how many tracks project
-    fully inside its image; boxes and detections cut by the image border are left out (their centres are
-    biased). A camera's coarse offset is voted by this tick's candidates and its `past_votes` (a camera that
-    sees one object per tick still finds it)."""
+    their projections (proj, valid) with the cameras' candidate corrections (C, 3, 3), and how many tracks
+    project fully inside its image. Boxes and detections cut by the image border are matched among themselves
+    (with `border_pairs`, `_edge_pairs`) or left out: their centres are biased. A camera's coarse offset is
+    voted by this tick's candidates and its `past_votes` (a camera that sees one object per tick still finds
+    it)."""
     if not boxes.shape[1] or not len(cameras):
         return [Pairs.empty() for _ in cameras]
     size = camera_arrays(cameras)[2]
-    valid = valid & ~_touches_border(proj, size[:, None])
+    cut = valid & _touches_border(proj, size[:, None])
+    valid = valid & ~cut
     expected = valid.sum(axis=1)
     dets = PaddedDets.of(cameras, size)
     votes, voter = offset_votes(proj, valid, labels, dets, s)
     mine = [votes[voter == k] for k in range(len(cameras))]
     offset = coarse_offsets([list(past) + [v] for past, v in zip(past_votes, mine)], s)
     shifted = proj + np.concatenate([offset, offset], axis=1)[:, None, :]
+    matches = [_match(shifted[k], valid[k], labels, cam, dets.keep[k], s) for k, cam in enumerate(cameras)]
+    out = _matched_pairs(cameras, boxes, matches, expected, mine, s)
+    if not s.border_pairs:
+        return out
+    edge = [_match(shifted[k], cut[k], labels, cam, dets.cut[k], s) for k, cam in enumerate(cameras)]
+    return [p._replace(u=np.vstack([p.u, e.u]), v=np.vstack([p.v, e.v]), noise=np.r_[p.noise, e.noise],
+                       rows=np.r_[p.rows, e.rows])
+            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, edge, s))]
+
+
+def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, cam: CameraView, usable: np.ndarray,
+           s: HealthSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of one camera's valid projections (N, 4) matched to its `usable` detections by 2D IoU of at
+    least `match_iou`."""
+    if not len(cam.dets):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     limit = 1.0 - s.match_iou
-    matches = []
-    for k, cam in enumerate(cameras):
-        rows, cols = (match_image_boxes(shifted[k], valid[k], labels, np.full(len(labels), limit), cam.dets.boxes,
-                                        cam.dets.label, np.where(dets.keep[k, :len(cam.dets)], limit, -1.0))
-                      if len(cam.dets) else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
-        matches.append((rows, cols))
-    return _matched_pairs(cameras, boxes, matches, expected, mine, s)
+    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), cam.dets.boxes, cam.dets.label,
+                             np.where(usable[:len(cam.dets)], limit, -1.0))
+
+
+def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray,
+                matches: list[tuple[np.ndarray, np.ndarray]], s: HealthSettings) -> list[Pairs]:
+    """Pairs of projections (C, N, 4, with the candidate corrections) and detections cut by the image border,
+    through the bounds the border cuts in neither (`edge_points`): a small rotation moves those as it moves a
+    centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse."""
+    K, _, size = camera_arrays(cameras)
+    out = []
+    for k, (rows, cols) in enumerate(matches):
+        a, b = proj[k, rows], cameras[k].dets.boxes[cols]
+        pa, pb, ok = edge_points(a, b, size[k])
+        Kinv = np.linalg.inv(K[k])
+        extent = np.sqrt((b[ok, 2] - b[ok, 0]) * (b[ok, 3] - b[ok, 1]))
+        out.append(Pairs(_rays(pa[ok], Kinv) @ candidates[k], _rays(pb[ok], Kinv),
+                         (s.noise_px + s.noise_rel * extent) / K[k, 0, 0], rows[ok], 0, 0, np.zeros((0, 2))))
+    return out
+
+
+def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 2.0
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points (M, 2) of box pairs a, b (M, 4) that a rotation moves alike though the image border (size (2,))
+    cuts them: per axis the centre where neither box touches the border, the bound of the far side where one
+    side touches it in either box; `ok` (M,) where no axis is cut on both sides."""
+    low = (a[:, :2] <= margin) | (b[:, :2] <= margin)
+    high = (a[:, 2:] >= size - margin) | (b[:, 2:] >= size - margin)
+
+    def point(box: np.ndarray) -> np.ndarray:
+        return np.where(low, box[:, 2:], np.where(high, box[:, :2], (box[:, :2] + box[:, 2:]) / 2))
+
+    return point(a), point(b), ~(low & high).any(axis=1)
 
 
 def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, matches: list[tuple[np.ndarray, np.ndarray]],
@@ -368,7 +431,7 @@ def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, matches: li
             out.append(Pairs.empty(int(expected[k]), votes[k]))
             continue
         out.append(Pairs(_rays(centre[sel], Kinv[k]), _rays(det_centre[sel], Kinv[k]), noise[sel], rows[sel],
-                         int(expected[k]), votes[k]))
+                         int(expected[k]), int(sel.sum()), votes[k]))
     return out
 
 

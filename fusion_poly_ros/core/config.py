@@ -127,6 +127,7 @@ class Association:
 @dataclass(frozen=True)
 class Fate:
     camera_motion_update: bool = _flag()
+    camera_update_verified: bool = _flag()                       # only cameras whose pairs back their extrinsic
     gamma: float = _number(1, 1e15)
     camera_pixel_std: float = _number(0, 1000, above=True)       # px
     camera_gate_probability: float = _number(0, 1, above=True)
@@ -164,6 +165,7 @@ class HealthSettings:
     interval: float = _number(0, 60)                      # seconds between two observations of one camera
     min_correction_deg: float = _number(0, 90)
     fit_excluded: bool = _flag()                          # an excluded camera takes any fit explaining its pairs
+    border_pairs: bool = _flag()                          # boxes cut by the image border pair through uncut edges
     max_correction_deg: float = _number(0, 90)
 
 

@@ -18,7 +18,7 @@ from .camera_health import CameraHealth
 from .coverage import covered
 from .preprocess import fuse, scale_nms_index, score_mask, validate_2d, validate_3d
 from .projection import camera_points
-from .types import CLASSES, CameraView, Detections3D, Tick, Tracks, UpdateKind
+from .types import CLASSES, CameraView, Detections2D, Detections3D, Tick, Tracks, UpdateKind
 
 DMAX = max(motion.STATE_DIM.values())
 MODEL_INDEX = {m: i for i, m in enumerate(motion.MODELS)}
@@ -250,7 +250,16 @@ class FusionPolyTracker:
             projected = self._timed("async", self._stage_2d, tick, cameras, dets2d, prior, np.ones(n, dtype=bool),
                                     self.params.theta_async, False)
             if self.cfg.fate.camera_motion_update and n:
-                self._timed("camera_update", self._camera_motion_update, tick, cameras, dets2d, projected)
+                self._timed("camera_update", self._camera_motion_update, tick, cameras,
+                            self._update_dets(cameras, dets2d), projected)
+
+    def _update_dets(self, cameras: tuple[CameraView, ...], dets2d: tuple[Detections2D, ...]
+                     ) -> tuple[Detections2D, ...]:
+        """The 2D detections that feed the camera motion update: every camera's, or with
+        fate.camera_update_verified only those of the cameras camera health has verified (the others' empty)."""
+        if not self.cfg.fate.camera_update_verified:
+            return dets2d
+        return tuple(d if self.health.verified(c.name) else Detections2D.empty() for c, d in zip(cameras, dets2d))
 
     def _stage_3d(self, dets: Detections3D, prior_boxes: np.ndarray, free: np.ndarray, limit: np.ndarray,
                   facm: bool):

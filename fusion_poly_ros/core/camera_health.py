@@ -363,7 +363,11 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     out = _matched_pairs(cameras, boxes, matches, expected, mine, s)
     if not s.border_pairs:
         return out
-    edge = [_match(shifted[k], cut[k], labels, cam, dets.cut[k], s) for k, cam in enumerate(cameras)]
+    none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    edge = [_match(shifted[k], cut[k], labels, cam, dets.cut[k], s) if cut[k].any() and dets.cut[k].any()
+            else none for k, cam in enumerate(cameras)]
+    if not any(len(r) for r, _ in edge):
+        return out
     return [p._replace(u=np.vstack([p.u, e.u]), v=np.vstack([p.v, e.v]), noise=np.r_[p.noise, e.noise],
                        rows=np.r_[p.rows, e.rows])
             for p, e in zip(out, _edge_pairs(cameras, proj, candidates, edge, s))]
@@ -386,21 +390,23 @@ def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.
     through the bounds the border cuts in neither (`edge_points`): a small rotation moves those as it moves a
     centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse."""
     K, _, size = camera_arrays(cameras)
-    out = []
-    for k, (rows, cols) in enumerate(matches):
-        a, b = proj[k, rows], cameras[k].dets.boxes[cols]
-        pa, pb, ok = edge_points(a, b, size[k])
-        Kinv = np.linalg.inv(K[k])
-        extent = np.sqrt((b[ok, 2] - b[ok, 0]) * (b[ok, 3] - b[ok, 1]))
-        out.append(Pairs(_rays(pa[ok], Kinv) @ candidates[k], _rays(pb[ok], Kinv),
-                         (s.noise_px + s.noise_rel * extent) / K[k, 0, 0], rows[ok], 0, 0, np.zeros((0, 2))))
-    return out
+    cam = np.concatenate([np.full(len(r), k) for k, (r, _) in enumerate(matches)])
+    rows = np.concatenate([r for r, _ in matches])
+    b = np.concatenate([c.dets.boxes[j] for c, (_, j) in zip(cameras, matches)])
+    pa, pb, ok = edge_points(proj[cam, rows], b, size[cam])
+    Kinv = np.linalg.inv(K)[cam]
+    u = np.einsum("nj,nji->ni", _rays_rows(pa, Kinv), candidates[cam])                # ray @ C: C^T ray
+    extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
+    noise = (s.noise_px + s.noise_rel * extent) / K[cam, 0, 0]
+    v = _rays_rows(pb, Kinv)
+    return [Pairs(u[sel], v[sel], noise[sel], rows[sel], 0, 0, np.zeros((0, 2)))
+            for sel in (ok & (cam == k) for k in range(len(cameras)))]
 
 
 def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 2.0
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points (M, 2) of box pairs a, b (M, 4) that a rotation moves alike though the image border (size (2,))
-    cuts them: per axis the centre where neither box touches the border, the bound of the far side where one
+    """Points (M, 2) of box pairs a, b (M, 4) that a rotation moves alike though the image border (size (2,)
+    or (M, 2)) cuts them: per axis the centre where neither box touches the border, the bound of the far side where one
     side touches it in either box; `ok` (M,) where no axis is cut on both sides."""
     low = (a[:, :2] <= margin) | (b[:, :2] <= margin)
     high = (a[:, 2:] >= size - margin) | (b[:, 2:] >= size - margin)
@@ -466,6 +472,12 @@ def _stated_centres(boxes: np.ndarray, world_to_cam: np.ndarray, K: np.ndarray) 
     pix = pc @ np.swapaxes(K, 1, 2)
     uv = pix[..., :2] / np.maximum(pix[..., 2:], 1e-6)
     return (uv.min(axis=1) + uv.max(axis=1)) / 2, ok
+
+
+def _rays_rows(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
+    """Unit rays (M, 3) through pixels (M, 2), each with its own inverse intrinsics Kinv (M, 3, 3)."""
+    r = np.einsum("nij,nj->ni", Kinv, np.column_stack([pixels, np.ones(len(pixels))]))
+    return r / _norms(r)[:, None]
 
 
 def _rays(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fusion_poly_ros.core.config import default_config
+from fusion_poly_ros.core import gaam
 from fusion_poly_ros.core.gaam import refine
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections3D
@@ -129,6 +130,32 @@ def test_batch_in_several_cameras_equals_each_box_alone():
             np.testing.assert_allclose(batch.boxes, alone, atol=1e-4)
         else:                       # one trust region and one stopping test for the whole batch
             assert perp_batch.mean() < perp_alone.mean() + 0.03
+
+
+def test_compiled_lm_equals_the_numpy_loop_also_at_the_border_and_behind_the_camera():
+    """kernels.gaam_lm_kernel (the analytic problems' solver) against `_lm_iterations`, the same loop in numpy:
+    boxes inside the image, clipped by its border, moved behind the camera and disjoint from their targets."""
+    rng = np.random.default_rng(11)
+    truth = np.vstack([_truth(20, rng), _truth(10, rng, (25, 33), (6, 12))])    # the last ones cross the border
+    cams, cam_index, box2d = _targets(truth)
+    start = truth.copy()
+    start[:, :3] += rng.normal(0, 0.4, (len(truth), 3))
+    box2d[5] += 400.0                                                  # disjoint from its projection
+    start[6, :3] = _camera_centre(cams, cam_index[6]) - [0.5, 0.0, 0.0]     # straddling the camera: invalid
+    for sigma in (WEAK_PRIOR, SHIPPED.prior_sigma_position):
+        settings = _settings(prior_sigma_position=sigma)
+        prob = gaam._Problem(start, box2d, cam_index, cams, settings, False)
+        assert prob.analytic
+        x, (iou0, iou1) = gaam._solve_lm(prob, len(start), 3, settings.max_nfev)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ref_x, ref_r0, ref_r = gaam._lm_iterations(prob, len(start), 3, settings.max_nfev // 4)
+        np.testing.assert_allclose(x.reshape(-1, 3), ref_x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(iou0, 1.0 - ref_r0, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(iou1, 1.0 - ref_r, rtol=0, atol=1e-9)
+        assert np.abs(ref_x).max(1)[:5].min() > 1e-3                  # the boxes did move
+        assert iou0[6] == -1.0 and np.all(x.reshape(-1, 3)[6] == 0.0)  # the invalid box stays
+        crossing = (prob.iou2d(start)[20:] > 0) & ((box2d[20:, 0] <= 0) | (box2d[20:, 2] >= 1600))
+        assert crossing.sum() >= 3
 
 
 def test_diverging_solution_is_rejected_and_counted():

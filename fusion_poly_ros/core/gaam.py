@@ -18,7 +18,7 @@ from scipy.optimize import least_squares
 
 from .config import GaamSettings
 from .geometry import corners, iou_2d_pairs
-from .kernels import clipped_bounds_kernel, iou_gradient_kernel
+from .kernels import clipped_bounds_kernel, gaam_lm_kernel, iou_gradient_kernel
 from .projection import BOX_EDGES, camera_arrays, project_boxes_multi
 from .types import CameraView, Detections3D
 
@@ -144,10 +144,17 @@ def _solve_lm(prob: _Problem, k: int, d: int, max_nfev: int) -> tuple[np.ndarray
     are no longer evaluated exactly. One projection per iteration gives the residuals and image Jacobians
     (see `_Problem.linearise`); the prior's Jacobian is the constant diagonal 1 / sigma. The iteration budget
     is that of forward differences, max_nfev / (d + 1). Returns the flat solution and the image IoU of every
-    box at the start and at the solution.
+    box at the start and at the solution. Analytic problems run compiled (`kernels.gaam_lm_kernel`, equal to
+    `_lm_iterations` to rounding), the others in numpy.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):      # rows behind the camera are masked out
-        x, r0, r = _lm_iterations(prob, k, d, max(1, max_nfev // (d + 1)))
+    iterations = max(1, max_nfev // (d + 1))
+    if prob.analytic:
+        x, r0, r = gaam_lm_kernel(prob.base, np.ascontiguousarray(prob.KR), prob.corner_pix,
+                                  np.ascontiguousarray(prob.size), prob.targets, prob.target_area,
+                                  np.ascontiguousarray(prob.prior_scale() ** -2.0), iterations, BOX_EDGES)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):      # rows behind the camera are masked out
+            x, r0, r = _lm_iterations(prob, k, d, iterations)
     return x.ravel(), (1.0 - r0, 1.0 - r)
 
 

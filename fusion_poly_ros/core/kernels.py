@@ -1,4 +1,4 @@
-"""Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's inner loop, the projection's cull
+"""Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's solve, the projection's cull
 and hull-image clip, the class-gated image IoU cost of the 2D matchings, the LAP matrix of `assign` and the
 camera motion update's EKF step.
 
@@ -7,8 +7,9 @@ that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call o
 projection likewise run a few dozen calls per camera on ~40-300 rows). These kernels loop over the boxes
 instead and do the same IEEE operations in the same order as the numpy expressions they replaced (no fast-math,
 so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
-products stay in numpy (BLAS sums in its own order), but for the camera motion update's EKF step: its 4 x 4
-solve and products are written out, so its states equal numpy's to rounding (relative 1e-13), not bit for bit.
+products stay in numpy (BLAS sums in its own order), but for the camera motion update's EKF step and GAAM's
+Levenberg-Marquardt solve: their small solves and products are written out, so their results equal numpy's to
+rounding (relative 1e-13), not bit for bit.
 numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
 cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
 """
@@ -20,6 +21,7 @@ from numba import njit
 # bound b of an image box [x1, y1, x2, y2]: its coordinate (u or v), the other one, and its sign
 _COORD = (0, 1, 0, 1)
 _SIGN = (-1.0, -1.0, 1.0, 1.0)
+_EVERY_CORNER = np.ones(8, dtype=np.bool_)
 
 
 @njit(cache=True)
@@ -48,27 +50,34 @@ def clipped_bounds_kernel(pix, KR, size, exact, edges):
     uv = np.empty((2, 8))
     depth = np.empty(8)
     for n in range(m):
-        front = True
-        for p in range(8):
-            depth[p] = pix[n, 2, p]
-            front &= depth[p] > 0
-        for c in range(2):
-            for p in range(8):
-                uv[c, p] = pix[n, c, p] / depth[p]
-        for b in range(4):
-            c = _COORD[b]
-            at = _arg_extreme(uv[c], np.ones(8, dtype=np.bool_), b >= 2)
-            box[n, b] = uv[c, at]
-            for k in range(3):
-                dbox[n, b, k] = (KR[n, c, k] - box[n, b] * KR[n, 2, k]) / depth[at]
-        inside, overlaps = front, True
-        for c in range(2):
-            inside &= (box[n, c] >= 0) & (box[n, 2 + c] <= size[n, c])
-            overlaps &= (box[n, c] <= size[n, c]) & (box[n, 2 + c] >= 0)
-        valid[n] = inside
-        if front and not inside and exact[n] and overlaps:
-            valid[n] = _cut_bounds(uv, depth, KR[n], size[n], edges, box[n], dbox[n])
+        valid[n] = _clipped_bounds_row(pix[n], KR[n], size[n], exact[n], edges, box[n], dbox[n], uv, depth)
     return box, valid, dbox
+
+
+@njit(cache=True)
+def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bool:
+    """One row of `clipped_bounds_kernel`: writes box (4,) and dbox (4, 3) (scratch uv (2, 8), depth (8,));
+    returns whether it is valid."""
+    front = True
+    for p in range(8):
+        depth[p] = pix[2, p]
+        front &= depth[p] > 0
+    for c in range(2):
+        for p in range(8):
+            uv[c, p] = pix[c, p] / depth[p]
+    for b in range(4):
+        c = _COORD[b]
+        at = _arg_extreme(uv[c], _EVERY_CORNER, b >= 2)
+        box[b] = uv[c, at]
+        for k in range(3):
+            dbox[b, k] = (KR[c, k] - box[b] * KR[2, k]) / depth[at]
+    inside, overlaps = front, True
+    for c in range(2):
+        inside &= (box[c] >= 0) & (box[2 + c] <= size[c])
+        overlaps &= (box[c] <= size[c]) & (box[2 + c] >= 0)
+    if front and not inside and exact and overlaps:
+        return _cut_bounds(uv, depth, KR, size, edges, box, dbox)
+    return inside
 
 
 @njit(cache=True)
@@ -200,31 +209,98 @@ def iou_gradient_kernel(a, b, area_b, valid):
     m = a.shape[0]
     r = np.empty(m)
     grad = np.zeros((m, 4))
-    side = np.empty(2)
-    raw = np.empty(2)
-    size_a = np.empty(2)
     for n in range(m):
-        for c in range(2):
-            lo = _nan_max(a[n, c], b[n, c])
-            hi = _nan_min(a[n, 2 + c], b[n, 2 + c])
-            raw[c] = hi - lo
-            side[c] = _nan_max(raw[c], 0.0)
-            size_a[c] = a[n, 2 + c] - a[n, c]
-        inter = side[0] * side[1]
-        union = size_a[0] * size_a[1] + area_b[n] - inter
-        safe = union if union > 0 else np.inf
-        iou = inter / safe
-        overlap = _nan_min(raw[0], raw[1]) > 0
-        r[n] = 1.0 - iou if valid[n] else 2.0
-        if not valid[n]:
-            continue
-        for k in range(4):
-            sign, other = _SIGN[k], 1 - _COORD[k]
-            bounds = (a[n, k] * sign < b[n, k] * sign) & overlap
-            d_inter = sign * (side[other] if bounds else 0.0)
-            d_area = sign * size_a[other]
-            grad[n, k] = (d_inter - iou * (d_area - d_inter)) / safe
+        r[n] = _iou_gradient_row(a[n], b[n], area_b[n], valid[n], grad[n])
     return r, grad
+
+
+@njit(cache=True)
+def _iou_gradient_row(a, b, area_b, valid, grad) -> float:
+    """One row of `iou_gradient_kernel`: writes grad (4,) where valid (leaves it otherwise); returns the
+    residual."""
+    raw_u = _nan_min(a[2], b[2]) - _nan_max(a[0], b[0])
+    raw_v = _nan_min(a[3], b[3]) - _nan_max(a[1], b[1])
+    side_u, side_v = _nan_max(raw_u, 0.0), _nan_max(raw_v, 0.0)
+    size_u, size_v = a[2] - a[0], a[3] - a[1]
+    inter = side_u * side_v
+    union = size_u * size_v + area_b - inter
+    safe = union if union > 0 else np.inf
+    iou = inter / safe
+    overlap = _nan_min(raw_u, raw_v) > 0
+    if not valid:
+        return 2.0
+    for k in range(4):
+        sign = _SIGN[k]
+        side_other, size_other = (side_v, size_v) if _COORD[k] == 0 else (side_u, size_u)
+        bounds = (a[k] * sign < b[k] * sign) & overlap
+        d_inter = sign * (side_other if bounds else 0.0)
+        d_area = sign * size_other
+        grad[k] = (d_inter - iou * (d_area - d_inter)) / safe
+    return 1.0 - iou
+
+
+# ---------------------------------------------------------------- GAAM's Levenberg-Marquardt solve, compiled
+
+@njit(cache=True)
+def gaam_lm_kernel(base, KR, corner_pix, size, targets, target_area, w2, iterations, edges):
+    """`gaam._lm_iterations` for centre-only states with exact bounds (`gaam._Problem.analytic`), one box at a
+    time: corner pixels base (k, 3) + KR (k, 3, 3) x + corner_pix (k, 3, 8), image sizes (k, 2), target boxes
+    (k, 4) and their areas (k,), prior weights w2 (k, 3), the iteration budget and the box edges. The damped
+    3 x 3 systems are solved by elimination (`_solve_in_place`) and the products written out, so the results
+    equal the numpy loop's to rounding, not bit for bit. Returns x (k, 3) and the image residuals at the start
+    and at x (k,)."""
+    k = base.shape[0]
+    x_out, r0, r_out = np.zeros((k, 3)), np.empty(k), np.empty(k)
+    scratch = (np.empty((3, 8)), np.empty(4), np.empty((4, 3)), np.empty(4), np.empty((2, 8)), np.empty(8))
+    x, x_new, J, J_new = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    A, Z = np.empty((3, 3)), np.empty((3, 1))
+    for n in range(k):
+        x[:] = 0.0
+        r = _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, J, scratch)
+        r0[n], cost, lam = r, r * r, 1e-3
+        for _ in range(iterations):
+            for i in range(3):
+                for j in range(3):
+                    A[i, j] = J[i] * J[j]
+                A[i, i] += w2[n, i] + lam * (J[i] * J[i] + w2[n, i])     # A + lam diag(A), A = J'J + W
+                Z[i, 0] = J[i] * r + x[i] * w2[n, i]
+            _solve_in_place(A, Z)
+            step = 0.0
+            for i in range(3):
+                x_new[i] = x[i] - Z[i, 0]
+                step = _nan_max(step, abs(Z[i, 0]))
+            r_new = _lm_linearise(n, x_new, base, KR, corner_pix, size, targets, target_area, edges, J_new,
+                                  scratch)
+            cost_new = r_new * r_new + (x_new[0] * x_new[0] * w2[n, 0] + x_new[1] * x_new[1] * w2[n, 1]
+                                        + x_new[2] * x_new[2] * w2[n, 2])
+            if cost_new < cost:
+                x[:] = x_new
+                J[:] = J_new
+                r, cost, lam = r_new, cost_new, lam / 3.0
+            else:
+                lam *= 4.0
+            if not (step >= 1e-4 and lam <= 1e6):
+                break
+        x_out[n] = x
+        r_out[n] = r
+    return x_out, r0, r_out
+
+
+@njit(cache=True)
+def _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, J, scratch) -> float:
+    """Box n's image residual at centre offset x (3,), its Jacobian written to J (3,) (`gaam._Problem.linearise`,
+    exact bounds)."""
+    pix, box, dbox, grad, uv, depth = scratch
+    for i in range(3):
+        q = base[n, i] + (KR[n, i, 0] * x[0] + KR[n, i, 1] * x[1] + KR[n, i, 2] * x[2])
+        for p in range(8):
+            pix[i, p] = q + corner_pix[n, i, p]
+    valid = _clipped_bounds_row(pix, KR[n], size[n], True, edges, box, dbox, uv, depth)
+    grad[:] = 0.0
+    r = _iou_gradient_row(box, targets[n], target_area[n], valid, grad)
+    for j in range(3):
+        J[j] = -(grad[0] * dbox[0, j] + grad[1] * dbox[1, j] + grad[2] * dbox[2, j] + grad[3] * dbox[3, j])
+    return r
 
 
 @njit(cache=True)
@@ -257,6 +333,8 @@ def warm_up() -> None:
     size = np.ones((1, 2))
     clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
     iou_gradient_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1), np.ones(1, dtype=np.bool_))
+    gaam_lm_kernel(np.ones((1, 3)), np.ones((1, 3, 3)), pix, size, np.ones((1, 4)), np.ones(1), np.ones((1, 3)), 1,
+                   BOX_EDGES)
     clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
     image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.zeros(1, dtype=np.int64))

@@ -7,6 +7,8 @@ import numpy as np
 from msg_adapters.decoded import finish_3d
 
 from fusion_poly_ros.core.config import default_config
+from fusion_poly_ros.core.geometry import center_distance
+from fusion_poly_ros.core.kernels import near_pairs_kernel
 from fusion_poly_ros.core.preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D
 from scene import cameras_at
@@ -221,3 +223,21 @@ def test_nms_never_suppresses_across_classes_and_orders_rows():
     assert out.label.tolist() == [BICYCLE, CAR, CAR, PED, TRUCK]       # class order
     assert out.score.tolist() == [0.95, 0.9, 0.6, 0.3, 0.5]            # then descending score
     assert len(_nms(np.zeros((0, 7)), [], [])) == 0
+
+
+def test_near_pairs_kernel_equals_the_centre_distance_matrix():
+    """kernels.near_pairs_kernel against numpy: the same-class pairs i < j of class-ordered rows with centres
+    closer than the gate, in row-major order."""
+    rng = np.random.default_rng(4)
+    n = 300
+    label = np.sort(rng.integers(0, 7, n))
+    boxes = np.column_stack([rng.uniform(-15, 15, (n, 3)), rng.uniform(0.5, 5, (n, 3)), rng.uniform(-3, 3, n)])
+    boxes[1, :3] = boxes[0, :3] + [3.0, 4.0, 0.0]                # exactly at the gate: not a pair
+    label[:2] = 0
+    near = (center_distance(boxes, boxes) < 5.0) & (label[:, None] == label[None, :])
+    ref_i, ref_j = np.nonzero(np.triu(near, k=1))
+    i, j = near_pairs_kernel(boxes, label, 5.0)
+    np.testing.assert_array_equal(i, ref_i)
+    np.testing.assert_array_equal(j, ref_j)
+    assert len(i) > 50 and not np.any((i == 0) & (j == 1))
+    assert len(near_pairs_kernel(np.zeros((0, 7)), np.zeros(0, np.int64), 5.0)[0]) == 0

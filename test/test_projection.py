@@ -7,7 +7,8 @@ import pytest
 import shapely
 
 from fusion_poly_ros.core.geometry import corners
-from fusion_poly_ros.core.projection import clip_hull_bounds, project_boxes, project_points
+from fusion_poly_ros.core.projection import (BOX_EDGES, clip_hull_bounds, project_boxes, project_boxes_multi,
+                                               project_points)
 from scene import RIG, RIG_FALLBACK
 from fusion_poly_ros.nuscenes.geometry import quaternion_matrix as quat_to_matrix
 
@@ -217,27 +218,27 @@ def test_empty_input():
     assert uv.shape == (0, 2) and depth.shape == (0,)
 
 
-def _may_meet_reference(b, K, T, width):
-    """The culling test written out with numpy: plane normals (depth, u >= 0, u <= W) and offsets, each box's
-    extent along them, and the margin."""
-    planes = np.zeros((len(K), 3, 3))
-    planes[:, 0, 2] = 1.0
-    planes[:, 1:] = np.stack([K[:, 0], width[:, None] * K[:, 2] - K[:, 0]], axis=1)
-    normals, offsets = planes @ T[:, :3, :3], (planes @ T[:, :3, 3:])[..., 0]
-    c, s = np.cos(b[None, :, 6]), np.sin(b[None, :, 6])
-    nx, ny, nz = (normals[..., k, None] for k in range(3))
-    extent = 0.5 * (np.abs(nx * c + ny * s) * b[:, 4] + np.abs(ny * c - nx * s) * b[:, 3] + np.abs(nz) * b[:, 5])
-    centre = normals @ b[:, :3].T + offsets[..., None]
-    margin = 1e-9 * (np.abs(centre) + extent) + 1e-9
-    return ~((centre[:, 0] - extent[:, 0] < -margin[:, 0]) | (centre[:, 1:] + extent[:, 1:] < -margin[:, 1:]).any(1))
+def _project_reference(b, K, T, width):
+    """Every box-camera pair projected with numpy, without culling: corners into the camera frame, valid when
+    all are in front and their hull meets the image (clip_hull_bounds on the box edges)."""
+    out, valid = np.full((len(K), len(b), 4), -1.0), np.zeros((len(K), len(b)), dtype=bool)
+    for c in range(len(K)):
+        pc = T[c, :3, :3] @ np.swapaxes(corners(b), 1, 2) + T[c, :3, 3:]          # (N, 3, 8)
+        front = (pc[:, 2] > 0).all(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pix = K[c] @ pc
+            box, ok = clip_hull_bounds(np.swapaxes(pix[:, :2] / pix[:, 2:], 1, 2), width[c], H, BOX_EDGES)
+        out[c, front & ok], valid[c] = box[front & ok], front & ok
+    return out, valid
 
 
-def test_culling_kernel_equals_numpy_and_culls_only_invalid_boxes():
-    """The compiled cull keeps exactly the box-camera pairs of the numpy formula, and every pair it culls is
-    invalid under the exact test (`_box_bounds` on all pairs, no culling)."""
-    from fusion_poly_ros.core.projection import _box_bounds, _may_meet_image
+def test_compiled_projection_with_culling_equals_numpy_without():
+    """project_boxes_multi (compiled, culling pairs that certainly miss) against every pair projected in numpy:
+    the same valid pairs, bounds equal to rounding, on the rig's 6 cameras (one with a K whose last row is not
+    [0, 0, 1], where only depth culls), for boxes all around, behind and straddling the cameras."""
     ims = list(_rig().values())[:6]
     K = np.array([np.array(im["cam_intrinsic"], dtype=float) for im in ims])
+    K[5] *= 2.0                                                           # the same pixels, a scaled last row
     T = np.array([_world_to_cam(im) for im in ims])
     width = np.full(len(K), float(W))
     ego = np.array(ims[0]["ego2global_translation"])
@@ -246,10 +247,13 @@ def test_culling_kernel_equals_numpy_and_culls_only_invalid_boxes():
     boxes = np.column_stack([ego[0] + rng.uniform(-40, 40, n), ego[1] + rng.uniform(-40, 40, n),
                              ego[2] + rng.uniform(-1, 2, n), rng.uniform(0.5, 3, n), rng.uniform(0.5, 8, n),
                              rng.uniform(1, 3, n), rng.uniform(-np.pi, np.pi, n)])
-    keep = _may_meet_image(boxes, K, T, width)
-    np.testing.assert_array_equal(keep, _may_meet_reference(boxes, K, T, width))
-    assert 0 < keep.sum() < keep.size
-    cam, row = np.nonzero(~keep)
-    pc = T[cam, :3, :3] @ np.swapaxes(corners(boxes[row]), 1, 2) + T[cam, :3, 3:]
-    _, valid = _box_bounds(pc, K[cam], np.column_stack([width[cam], np.full(len(cam), float(H))]))
-    assert not valid.any()
+    boxes[:20, :3] = ego + rng.uniform(-1, 1, (20, 3))                     # around the cameras
+    ref, ref_valid = _project_reference(boxes, K, T, width)
+    for b in (boxes, np.repeat(boxes[None], len(K), axis=0)):             # shared, and per camera
+        out, valid = project_boxes_multi(b, K, T, width, np.full(len(K), float(H)))
+        np.testing.assert_array_equal(valid, ref_valid)
+        np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-9)
+    assert 0.05 < ref_valid.mean() < 0.5
+    clipped = ref_valid & ((ref[..., 0] == 0) | (ref[..., 2] == W) | (ref[..., 1] == 0) | (ref[..., 3] == H))
+    assert clipped.sum() >= 20
+    assert ref_valid[5].sum() >= 10

@@ -1,15 +1,16 @@
-"""Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's solve, the projection's cull
-and hull-image clip, the class-gated image IoU cost of the 2D matchings, the LAP matrix of `assign` and the
-camera motion update's EKF step.
+"""Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's solve, the box projection (cull,
+corners, pinhole, hull-image clip), the scale-NMS's near pairs, the class-gated image IoU cost of the 2D
+matchings, the LAP matrix of `assign` and the camera motion update's EKF step.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
 that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
 projection likewise run a few dozen calls per camera on ~40-300 rows). These kernels loop over the boxes
 instead and do the same IEEE operations in the same order as the numpy expressions they replaced (no fast-math,
 so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
-products stay in numpy (BLAS sums in its own order), but for the camera motion update's EKF step and GAAM's
-Levenberg-Marquardt solve: their small solves and products are written out, so their results equal numpy's to
-rounding (relative 1e-13), not bit for bit.
+products stay in numpy (BLAS sums in its own order, with fused multiply-adds), but for the box projection, GAAM's
+Levenberg-Marquardt solve and the camera motion update's EKF step: their small products and solves are written
+out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit. Likewise the NMS pairs' centre
+distance (numpy: einsum), which only decides pairs at the gate's edge.
 numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
 cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
 """
@@ -17,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from .geometry import _CORNER_SIGNS
 
 # bound b of an image box [x1, y1, x2, y2]: its coordinate (u or v), the other one, and its sign
 _COORD = (0, 1, 0, 1)
@@ -126,30 +129,35 @@ def clip_bounds_kernel(pts, size, edges):
     n_rows, npts, s = pts.shape[0], pts.shape[2], len(edges)
     boxes = np.full((n_rows, 4), -1.0)
     valid = np.zeros(n_rows, dtype=np.bool_)
-    values = np.empty((2, npts + 2 + 2 * s))
-    keep = np.empty((2, npts + 2 + 2 * s), dtype=np.bool_)
-    t = np.empty((2, 2, s))
-    d = np.empty((2, s))
-    everywhere = np.ones(npts, dtype=np.bool_)
+    scratch = (np.empty((2, npts + 2 + 2 * s)), np.empty((2, npts + 2 + 2 * s), dtype=np.bool_),
+               np.empty((2, 2, s)), np.empty((2, s)), np.ones(npts, dtype=np.bool_), np.empty(4))
     for n in range(n_rows):
-        box = np.empty(4)
-        for c in range(2):
-            box[c] = _masked_extreme(pts[n, c], everywhere, False)
-            box[2 + c] = _masked_extreme(pts[n, c], everywhere, True)
-        ok, inside = True, True
-        for c in range(2):
-            ok &= not ((box[c] > size[n, c]) | (box[2 + c] < 0))
-            inside &= (box[c] >= 0) & (box[2 + c] <= size[n, c])
-        if ok and not inside:
-            _candidates(pts[n], size[n], edges, values, keep, t, d)
-            for c in range(2):
-                box[c] = _masked_extreme(values[c], keep[c], False)
-                box[2 + c] = _masked_extreme(values[c], keep[c], True)
-            ok = np.isfinite(box[0])
-        if ok:
-            valid[n] = True
-            boxes[n] = box
+        valid[n] = _clip_row(pts[n], size[n], edges, boxes[n], scratch)
     return boxes, valid
+
+
+@njit(cache=True)
+def _clip_row(pts, size, edges, out, scratch) -> bool:
+    """One row of `clip_bounds_kernel`: the bounds of hull(pts (2, P)) ∩ image written to out (4,) if the hull
+    meets the image (out is left alone otherwise), and whether it does. scratch: values, keep, t, d as
+    `_candidates` takes them, P ones and a (4,) box."""
+    values, keep, t, d, everywhere, box = scratch
+    for c in range(2):
+        box[c] = _masked_extreme(pts[c], everywhere, False)
+        box[2 + c] = _masked_extreme(pts[c], everywhere, True)
+    ok, inside = True, True
+    for c in range(2):
+        ok &= not ((box[c] > size[c]) | (box[2 + c] < 0))
+        inside &= (box[c] >= 0) & (box[2 + c] <= size[c])
+    if ok and not inside:
+        _candidates(pts, size, edges, values, keep, t, d)
+        for c in range(2):
+            box[c] = _masked_extreme(values[c], keep[c], False)
+            box[2 + c] = _masked_extreme(values[c], keep[c], True)
+        ok = np.isfinite(box[0])
+    if ok:
+        out[:] = box
+    return ok
 
 
 @njit(cache=True)
@@ -338,10 +346,12 @@ def warm_up() -> None:
     clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
     image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.zeros(1, dtype=np.int64))
-    may_meet_kernel(np.ones((1, 3, 3)), np.ones((1, 3, 1)), np.ones((1, 1)), np.ones((1, 1)), np.ones((1, 1, 7)))
+    project_kernel(np.ones((1, 1, 7)), np.ones((1, 1)), np.zeros((1, 1)), np.eye(3)[None], np.eye(4)[None], size,
+                   BOX_EDGES)
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
+    near_pairs_kernel(np.ones((1, 7)), np.zeros(1, dtype=np.int64), 1.0)
     image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
                      np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
@@ -409,31 +419,107 @@ def dense_square(cost, eligible, rows, cols, row_limit, col_limit):
     return big
 
 
+# ---------------------------------------------------------------- scale-NMS pairs, compiled
+
 @njit(cache=True)
-def may_meet_kernel(normals, centre, cos, sin, b):
-    """`projection._may_meet_image`'s test, (C, N): False where box n certainly misses camera c. normals (C, 3, 3)
-    of the depth and side planes, the box centres' plane values centre (C, 3, N), cos / sin of the yaws and the
-    boxes b, each (C or 1, N, ...). A box's extent along normal k is half |n . l-axis| l + |n . w-axis| w +
-    |n_z| h; the test is centre -/+ extent against a margin of 1e-9 (|centre| + extent) + 1e-9."""
-    C, N = centre.shape[0], centre.shape[2]
-    out = np.empty((C, N), dtype=np.bool_)
+def near_pairs_kernel(boxes, label, gate):
+    """The pairs (i, j), i < j, of rows ordered by class (boxes (n, 7), label (n,)) of one class whose centres
+    are closer than `gate` (Euclidean 3D, as geometry.center_distance), ordered by i, then j: (i, j) (K,)."""
+    n = len(label)
+    count = 0
+    for step in range(2):                       # count, then fill
+        i_out, j_out = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+        k = 0
+        for i in range(n):
+            for j in range(i + 1, n):
+                if label[j] != label[i]:
+                    break
+                dx, dy, dz = boxes[i, 0] - boxes[j, 0], boxes[i, 1] - boxes[j, 1], boxes[i, 2] - boxes[j, 2]
+                if np.sqrt(dx * dx + dy * dy + dz * dz) < gate:
+                    if step == 1:
+                        i_out[k], j_out[k] = i, j
+                    k += 1
+        count = k
+    return i_out, j_out
+
+
+# ---------------------------------------------------------------- box projection, compiled
+
+@njit(cache=True)
+def project_kernel(b, cos, sin, K, T, size, edges):
+    """`projection.project_boxes_multi` without the integer truncation: boxes b (G, N, 7), G = 1 (seen by every
+    camera) or C, the cosines and sines of their yaws (G, N), K (C, 3, 3), world -> camera T (C, 4, 4), image
+    sizes (C, 2) and the box edges. Per camera, box pairs that certainly miss the image (`_may_meet`) are skipped;
+    the others have their corners (as geometry.corners) moved into the camera frame and, when all are in front,
+    projected and clipped (`_clip_row`). Products are written out: equal to the numpy expressions to rounding.
+    Returns boxes (C, N, 4) (-1 where invalid) and valid (C, N)."""
+    C, N = K.shape[0], b.shape[1]
+    out = np.full((C, N, 4), -1.0)
+    valid = np.zeros((C, N), dtype=np.bool_)
+    s = len(edges)
+    scratch = (np.empty((2, 10 + 2 * s)), np.empty((2, 10 + 2 * s), dtype=np.bool_), np.empty((2, 2, s)),
+               np.empty((2, s)), np.ones(8, dtype=np.bool_), np.empty(4))
+    planes, normals, offsets = np.zeros((3, 3)), np.empty((3, 3)), np.empty(3)
+    pc, uv = np.empty((3, 8)), np.empty((2, 8))
     for c in range(C):
-        g = c if b.shape[0] > 1 else 0
+        _cull_planes(K[c], T[c], size[c, 0], planes, normals, offsets)
         for n in range(N):
-            co, si = cos[g, n], sin[g, n]
-            keep = True
-            for k in range(3):
-                nx, ny, nz = normals[c, k, 0], normals[c, k, 1], normals[c, k, 2]
-                extent = 0.5 * (abs(nx * co + ny * si) * b[g, n, 4] + abs(ny * co - nx * si) * b[g, n, 3]
-                                + abs(nz) * b[g, n, 5])
-                ctr = centre[c, k, n]
-                margin = 1e-9 * (abs(ctr) + extent) + 1e-9
-                if k == 0:
-                    keep &= not (ctr - extent < -margin)          # no corner behind the camera
-                else:
-                    keep &= not (ctr + extent < -margin)          # not every corner past this side
-            out[c, n] = keep
-    return out
+            g = c if b.shape[0] > 1 else 0
+            if not _may_meet(normals, offsets, b[g, n], cos[g, n], sin[g, n]):
+                continue
+            front = True
+            for p in range(8):
+                lx = _CORNER_SIGNS[p, 0] * (b[g, n, 4] * 0.5)
+                ly = _CORNER_SIGNS[p, 1] * (b[g, n, 3] * 0.5)
+                wx = cos[g, n] * lx - sin[g, n] * ly + b[g, n, 0]
+                wy = sin[g, n] * lx + cos[g, n] * ly + b[g, n, 1]
+                wz = _CORNER_SIGNS[p, 2] * (b[g, n, 5] * 0.5) + b[g, n, 2]
+                for i in range(3):
+                    pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
+                front &= pc[2, p] > 0
+            if not front:
+                continue
+            for p in range(8):
+                depth = K[c, 2, 0] * pc[0, p] + K[c, 2, 1] * pc[1, p] + K[c, 2, 2] * pc[2, p]
+                for i in range(2):
+                    uv[i, p] = (K[c, i, 0] * pc[0, p] + K[c, i, 1] * pc[1, p] + K[c, i, 2] * pc[2, p]) / depth
+            valid[c, n] = _clip_row(uv, size[c], edges, out[c, n], scratch)
+    return out, valid
+
+
+@njit(cache=True)
+def _cull_planes(K, T, width, planes, normals, offsets) -> None:
+    """The cull's planes in world coordinates, normals (3, 3) and offsets (3,): depth, and the image's sides
+    u >= 0, u <= W where K's last row is [0, 0, 1] (elsewhere planes that never cull)."""
+    planes[:] = 0.0
+    planes[0, 2] = 1.0
+    standard = K[2, 0] == 0.0 and K[2, 1] == 0.0 and K[2, 2] == 1.0
+    if standard:
+        for j in range(3):
+            planes[1, j] = K[0, j]
+            planes[2, j] = width * K[2, j] - K[0, j]
+    for k in range(3):
+        offsets[k] = planes[k, 0] * T[0, 3] + planes[k, 1] * T[1, 3] + planes[k, 2] * T[2, 3]
+        for j in range(3):
+            normals[k, j] = planes[k, 0] * T[0, j] + planes[k, 1] * T[1, j] + planes[k, 2] * T[2, j]
+    if not standard:
+        offsets[1] = offsets[2] = 1.0
+
+
+@njit(cache=True)
+def _may_meet(normals, offsets, b, co, si) -> bool:
+    """False only where box b (7,) certainly misses the image: a corner certainly behind the camera, or every
+    corner certainly past one side. A box's extent along normal k is half |n . l-axis| l + |n . w-axis| w +
+    |n_z| h; the test is centre -/+ extent against a margin of 1e-9 (|centre| + extent) + 1e-9, so that the exact
+    test decides every borderline box."""
+    for k in range(3):
+        nx, ny, nz = normals[k, 0], normals[k, 1], normals[k, 2]
+        extent = 0.5 * (abs(nx * co + ny * si) * b[4] + abs(ny * co - nx * si) * b[3] + abs(nz) * b[5])
+        ctr = nx * b[0] + ny * b[1] + nz * b[2] + offsets[k]
+        margin = 1e-9 * (abs(ctr) + extent) + 1e-9
+        if (ctr - extent < -margin) if k == 0 else (ctr + extent < -margin):
+            return False
+    return True
 
 
 @njit(cache=True)

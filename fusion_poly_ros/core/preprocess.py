@@ -9,7 +9,8 @@ import numpy as np
 from .assignment import match_image_boxes
 from .config import ClassParams
 from .coverage import covered_from_valid
-from .geometry import agiou_bev_pairs, center_distance, iou_bev_pairs
+from .geometry import agiou_bev_pairs, iou_bev_pairs
+from .kernels import near_pairs_kernel
 from .projection import project_into
 from .types import CLASSES, CameraView, Detections2D, Detections3D
 
@@ -148,33 +149,27 @@ def scale_nms(dets: Detections3D, params: ClassParams, gate: float) -> Detection
 
 
 def scale_nms_index(dets: Detections3D, params: ClassParams, gate: float) -> np.ndarray:
-    """Indices of the rows `scale_nms` keeps, in its order."""
-    keep = []
-    for cls in np.unique(dets.label):
-        idx = np.flatnonzero(dets.label == cls)
-        idx = idx[np.argsort(-dets.score[idx], kind="stable")]
-        boxes = dets.boxes[idx].copy()
-        boxes[:, 3:6] *= params.nms_scale[cls]
-        suppress = _suppression(boxes, params.nms_metric[cls], params.nms_thre[cls], gate)
-        keep.append(idx[_greedy(suppress)])
-    return np.concatenate(keep) if keep else np.arange(len(dets))
+    """Indices of the rows `scale_nms` keeps, in its order: per class, by falling score, a row is dropped when
+    a kept row ranked before it has its centre within `gate` and a similarity above `nms_thre` (boxes scaled by
+    `nms_scale`; `nms_metric`: A-gIoU or exact IoU in BEV)."""
+    order = np.lexsort((-dets.score, dets.label))
+    boxes, label = dets.boxes[order], dets.label[order]
+    boxes[:, 3:6] *= params.nms_scale[label][:, None]
+    i, j = near_pairs_kernel(boxes, label.astype(np.int64), gate)     # ranked same-class pairs within the gate
+    exact = np.array([m == "iou_bev" for m in params.nms_metric])[label[i]]
+    sim = np.empty(len(i))
+    sim[~exact] = agiou_bev_pairs(boxes[i[~exact]], boxes[j[~exact]])
+    sim[exact] = iou_bev_pairs(boxes[i[exact]], boxes[j[exact]])
+    suppress = sim > params.nms_thre[label[i]]
+    return order[_greedy(len(order), i[suppress], j[suppress])]
 
 
-def _suppression(boxes: np.ndarray, metric: str, thre: float, gate: float) -> np.ndarray:
-    """(n, n) bool: row i suppresses column j (j ranked after i, within the gate, similarity > thre)."""
-    n = len(boxes)
-    near = np.triu(center_distance(boxes, boxes) < gate, k=1)
-    i, j = np.nonzero(near)
-    sim = np.zeros((n, n))
-    sim[i, j] = (agiou_bev_pairs if metric == "agiou_bev" else iou_bev_pairs)(boxes[i], boxes[j])
-    return near & (sim > thre)
-
-
-def _greedy(suppress: np.ndarray) -> np.ndarray:
-    """Indices kept by greedy NMS given the upper-triangular suppression relation."""
-    n = len(suppress)
+def _greedy(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Indices of n ranked rows kept by greedy NMS, given that row i[k] suppresses row j[k] (i[k] < j[k], i
+    ascending): a row suppresses only while it is kept itself."""
     alive = np.ones(n, dtype=bool)
-    for i in np.flatnonzero(suppress.any(axis=1)):     # only rows that can suppress anything
-        if alive[i]:
-            alive &= ~suppress[i]
+    starts = np.flatnonzero(np.r_[True, i[1:] != i[:-1]]) if len(i) else np.zeros(0, np.int64)
+    for a, b in zip(starts, np.r_[starts[1:], len(i)]):        # only rows that can suppress anything
+        if alive[i[a]]:
+            alive[j[a:b]] = False
     return np.flatnonzero(alive)

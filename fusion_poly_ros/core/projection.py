@@ -6,7 +6,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .geometry import corners
-from .kernels import clip_bounds_kernel, may_meet_kernel
+from .kernels import clip_bounds_kernel, project_kernel
 from .types import CameraView
 
 _PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])            # 28 segments
@@ -47,69 +47,23 @@ def _clip_bounds(pts: np.ndarray, size: np.ndarray, segments: np.ndarray) -> tup
                               np.ascontiguousarray(size, dtype=np.float64), np.ascontiguousarray(segments))
 
 
-def _may_meet_image(b: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """(C, N) False only where box b[c, n] (b: (N, 7) for every camera or (C, N, 7)) is certainly invalid in
-    camera c: a corner certainly behind it, or every corner certainly left or right of the image. Uses the
-    boxes' exact extent along the plane normals (depth, and the image's side planes when K's last row is
-    [0, 0, 1]) with a small margin, so that the exact test decides every borderline box."""
-    C = len(K)
-    planes = np.zeros((C, 3, 3))
-    planes[:, 0, 2] = 1.0                                                      # depth, in the camera frame
-    standard = np.all(K[:, 2] == [0.0, 0.0, 1.0], axis=1)
-    sides = np.stack([K[:, 0], width[:, None] * K[:, 2] - K[:, 0]], axis=1)   # u >= 0, u <= W
-    planes[standard, 1:] = sides[standard]
-    normals = planes @ world_to_cam[:, :3, :3]                                 # (C, 3, 3) world coordinates
-    offsets = (planes @ world_to_cam[:, :3, 3:])[..., 0]
-    offsets[~standard, 1:] = 1.0                                               # never culls there
-    b = b.reshape((-1,) + b.shape[-2:])                                         # (C or 1, N, 7)
-    centre = normals @ np.swapaxes(b[..., :3], 1, 2) + offsets[..., None]      # (C, 3, N)
-    return may_meet_kernel(np.ascontiguousarray(normals), np.ascontiguousarray(centre), np.cos(b[..., 6]),
-                           np.sin(b[..., 6]), np.ascontiguousarray(b))
-
-
-def _box_bounds(pc: np.ndarray, K: np.ndarray, size: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Image boxes (N, 4) and validity of boxes from their camera-frame corners pc (N, 3, 8), each row with
-    its own K (N, 3, 3) and image size (N, 2): valid when every corner has positive depth and the hull
-    meets the image; invalid rows are -1."""
-    out = np.full((len(pc), 4), -1.0)
-    valid = np.zeros(len(pc), dtype=bool)
-    rows = np.flatnonzero((pc[:, 2] > 0).all(axis=1))
-    if len(rows):
-        pix = K[rows] @ pc[rows]                                               # (n, 3, 8)
-        out[rows], valid[rows] = _clip_bounds(pix[:, :2] / pix[:, 2:], size[rows], BOX_EDGES)
-    return out, valid
-
-
 def project_boxes_multi(boxes: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray, width, height,
                         integer: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Project boxes into C cameras at once: like `project_boxes` per camera, in one vectorised pass.
+    """Project boxes into C cameras at once: like `project_boxes` per camera, in one compiled pass
+    (`kernels.project_kernel`, which skips box-camera pairs that certainly miss the image).
 
     boxes: (N, 7) seen by every camera, or (C, N, 7) per camera; K (C, 3, 3); world_to_cam (C, 4, 4);
-    width, height (C,). Returns (C, N, 4) and (C, N). Box-camera pairs that certainly miss the image are
-    culled before corners are computed.
+    width, height (C,). Returns (C, N, 4) and (C, N).
     """
-    K = np.asarray(K, dtype=np.float64).reshape(-1, 3, 3)
-    T = np.asarray(world_to_cam, dtype=np.float64).reshape(-1, 4, 4)
+    K = np.ascontiguousarray(K, dtype=np.float64).reshape(-1, 3, 3)
+    T = np.ascontiguousarray(world_to_cam, dtype=np.float64).reshape(-1, 4, 4)
     C = len(K)
-    width = np.broadcast_to(np.asarray(width, dtype=np.float64), (C,))
-    height = np.broadcast_to(np.asarray(height, dtype=np.float64), (C,))
+    size = np.empty((C, 2))
+    size[:, 0], size[:, 1] = width, height
     b = np.asarray(boxes, dtype=np.float64)
-    shared = b.ndim == 2
-    b = b.reshape(-1, 7) if shared else b.reshape(C, b.shape[-2], 7)
-    out = np.full((C, b.shape[-2], 4), -1.0)
-    valid = np.zeros((C, b.shape[-2]), dtype=bool)
-    if not b.size:
-        return out, valid
-    cam, row = np.nonzero(_may_meet_image(b, K, T, width))
-    if len(cam):
-        if shared:
-            seen, back = np.unique(row, return_inverse=True)
-            local = corners(b[seen])[back]                                     # (P, 8, 3)
-        else:
-            local = corners(b[cam, row])
-        pc = T[cam, :3, :3] @ np.swapaxes(local, 1, 2) + T[cam, :3, 3:]        # (P, 3, 8) camera frame
-        size = np.stack([width[cam], height[cam]], axis=1)
-        out[cam, row], valid[cam, row] = _box_bounds(pc, K[cam], size)
+    b = np.ascontiguousarray(b.reshape(1, -1, 7) if b.ndim == 2 else b.reshape(C, b.shape[-2], 7))
+    yaw = b[..., 6]
+    out, valid = project_kernel(b, np.cos(yaw), np.sin(yaw), K, T, size, BOX_EDGES)
     if integer:
         out = np.where(valid[..., None], np.floor(out), -1.0)
     return out, valid

@@ -331,8 +331,10 @@ _warm = False
 
 
 def warm_up() -> None:
-    """Load (or, on a machine's first run, compile) every kernel now, on tiny inputs, so that no tick pays for
-    it: loading the cached machine code takes a few hundred ms once per process."""
+    """Load (or, on a machine's first run, compile) every kernel a tick uses now, on tiny inputs, so that no tick
+    pays for it: loading the cached machine code takes a few hundred ms once per process. Not loaded:
+    `iou_gradient_kernel` and `clip_bounds_kernel`, which only the numpy references (`gaam._lm_iterations` of
+    analytic problems, `projection.clip_hull_bounds`) call."""
     global _warm
     if _warm:
         return
@@ -340,10 +342,8 @@ def warm_up() -> None:
     pix = np.ones((1, 3, 8))
     size = np.ones((1, 2))
     clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
-    iou_gradient_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1), np.ones(1, dtype=np.bool_))
     gaam_lm_kernel(np.ones((1, 3)), np.ones((1, 3, 3)), pix, size, np.ones((1, 4)), np.ones(1), np.ones((1, 3)), 1,
                    BOX_EDGES)
-    clip_bounds_kernel(np.ones((1, 2, 8)), size, BOX_EDGES)
     image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
                       np.zeros(1, dtype=np.int64))
     project_kernel(np.ones((1, 1, 7)), np.ones((1, 1)), np.zeros((1, 1)), np.eye(3)[None], np.eye(4)[None], size,

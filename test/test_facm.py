@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from fusion_poly_ros.core.config import default_config, from_dict
-from fusion_poly_ros.core.facm import match_2d, match_3d
+from fusion_poly_ros.core.facm import gated_cost_3d, match_2d, match_3d
+from fusion_poly_ros.core.geometry import agiou_3d, agiou_bev, center_distance
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D, Tick, UpdateKind
 from scene import cameras_at, sync_tick
@@ -34,6 +35,28 @@ def _tick_with(stamp, boxes3d, labels3d, boxes2d, labels2d, visible=None):
     boxes3d = np.asarray(boxes3d, float).reshape(-1, 7)
     dets = Detections3D(boxes3d, None, np.full(len(boxes3d), 0.8), np.asarray(labels3d))
     return Tick(stamp, True, dets, cams)
+
+
+# ------------------------------------------------------------------ the gated cost
+
+def test_gated_cost_kernel_equals_the_dense_numpy_reference():
+    """gated_cost_3d (compiled) against numpy's dense A-gIoU in 3D or BEV per class, class gate and strict
+    centre-distance gate (height counts), on crowded random boxes with pairs exactly at the gate."""
+    rng = np.random.default_rng(3)
+    n, m = 80, 120
+    a = np.c_[rng.uniform(-8, 8, (n, 2)), rng.uniform(-1, 1, n), rng.uniform(0.5, 5, (n, 3)), rng.uniform(-4, 4, n)]
+    b = np.c_[rng.uniform(-8, 8, (m, 2)), rng.uniform(-1, 1, m), rng.uniform(0.5, 5, (m, 3)), rng.uniform(-4, 4, m)]
+    b[0, :3] = a[0, :3] + [0.0, 3.0, 4.0]                      # exactly 5 m apart: gated out
+    la, lb = rng.integers(0, 7, n), rng.integers(0, 7, m)
+    la[0] = lb[0]
+    metric = P.metric
+    bev = np.array([metric[c] == "agiou_bev" for c in la])
+    want = 1.0 - np.where(bev[:, None], agiou_bev(a, b), agiou_3d(a, b))
+    want[(la[:, None] != lb[None, :]) | ~(center_distance(a, b) < 5.0)] = np.inf
+    got = gated_cost_3d(a, la, b, lb, metric, 5.0)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    assert np.isinf(got[0, 0]) and 100 < np.isfinite(got).sum() < n * m / 4 and bev.any() and not bev.all()
+    assert gated_cost_3d(a[:0], la[:0], b, lb, metric, 5.0).shape == (0, m)
 
 
 # ------------------------------------------------------------------ each stage is needed

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import shapely
 
+from fusion_poly_ros.core.association_kernels import bev_intersection_kernel
 from fusion_poly_ros.core.geometry import (
     agiou_3d, agiou_bev, center_distance, corners, footprint, footprint_aabb, iou_2d, iou_2d_pairs, iou_3d_pairs,
     iou_bev, iou_bev_pairs)
@@ -136,6 +137,55 @@ def test_rotated_bev_iou_matches_shapely_on_random_pairs():
         want.append(pp.intersection(qq).area / pp.union(qq).area)
     np.testing.assert_allclose(iou_bev_pairs(a, b), want, atol=1e-9)
     np.testing.assert_allclose(np.diag(iou_bev(a, b)), want, atol=1e-9)
+
+
+def _shapely_intersection(a, b) -> np.ndarray:
+    return np.array([shapely.Polygon(p).intersection(shapely.Polygon(q)).area
+                     for p, q in zip(footprint(a), footprint(b))])
+
+
+def test_exact_intersection_hand_cases():
+    """bev_intersection_kernel (through iou_bev_pairs) on hand-computed cases: identical, nested, touching along
+    a whole and a part of an edge, disjoint, a 90 degree cross, a sliver, degenerate (zero-width) boxes and boxes
+    10 km from the origin."""
+    box = np.array([0.0, 0.0, 0.0, 2.0, 4.0, 1.0, 0.3])         # 2 x 4 = 8 m^2
+    inner = box.copy()
+    inner[3:5] = [1.0, 1.0]
+    edge = box.copy()
+    edge[:2] += 4.0 * np.array([np.cos(0.3), np.sin(0.3)])     # touches along the front edge
+    corner = np.array([3.0, 1.0, 0.0, 2.0, 2.0, 1.0, 0.0])
+    square = np.array([1.0, 0.0, 0.0, 2.0, 2.0, 1.0, 0.0])     # [0, 2] x [-1, 1]
+    cross_a = np.array([0.0, 0.0, 0.0, 1.0, 6.0, 1.0, 0.0])
+    cross_b = cross_a.copy()
+    cross_b[6] = np.pi / 2                                      # a 1 x 1 square in common
+    sliver = box.copy()
+    sliver[:2] += 0.999 * 2.0 * np.array([-np.sin(0.3), np.cos(0.3)])   # 0.002 m of the width overlaps
+    flat = box.copy()
+    flat[3] = 0.0                                               # a segment: no area
+    far_a, far_b = box.copy(), box.copy()
+    far_a[:2] = far_b[:2] = [1e4, -1e4]
+    far_b[:2] += 2.0 * np.array([np.cos(0.3), np.sin(0.3)])    # half a length along the heading: 4 m^2
+    a = np.stack([box, box, box, corner, box, cross_a, box, box, box, far_a])
+    b = np.stack([box, inner, edge, square, _moved(dx=50.0, box=box), cross_b, sliver, flat, box, far_b])
+    a[8, 6] += 2 * np.pi                                        # the same box, yaw one turn on
+    inter = bev_intersection_kernel(a, b)
+    want = [8.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.002 * 4.0, 0.0, 8.0, 4.0]
+    np.testing.assert_allclose(inter, want, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(inter, _shapely_intersection(a, b), rtol=1e-9, atol=1e-9)
+
+
+def test_exact_intersection_equals_shapely_on_many_random_pairs():
+    """Random sizes and yaws, centres overlapping or apart, some pairs sharing a yaw (parallel edges) or a
+    centre (nested or crossing): the kernel's areas equal shapely's."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    a = np.c_[rng.uniform(-3, 3, (n, 3)), rng.uniform(0.1, 6, (n, 3)), rng.uniform(-4, 4, n)]
+    b = np.c_[rng.uniform(-3, 3, (n, 3)), rng.uniform(0.1, 6, (n, 3)), rng.uniform(-4, 4, n)]
+    b[::3, 6] = a[::3, 6] + rng.integers(-2, 3, len(b[::3])) * np.pi / 2
+    b[1::3, :2] = a[1::3, :2]
+    inter = bev_intersection_kernel(a, b)
+    np.testing.assert_allclose(inter, _shapely_intersection(a, b), rtol=1e-9, atol=1e-9)
+    assert (inter > 0).mean() > 0.5 and (inter == 0).any()
 
 
 def test_iou_3d_pairs_hand_cases():

@@ -7,9 +7,8 @@ import numpy as np
 from msg_adapters.decoded import finish_3d
 
 from fusion_poly_ros.core.config import default_config
-from fusion_poly_ros.core.geometry import center_distance
-from fusion_poly_ros.core.kernels import near_pairs_kernel
-from fusion_poly_ros.core.preprocess import fuse, scale_nms, score_filter, validate_2d, validate_3d
+from fusion_poly_ros.core.geometry import agiou_bev, center_distance, iou_bev
+from fusion_poly_ros.core.preprocess import fuse, scale_nms, scale_nms_index, score_filter, validate_2d, validate_3d
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D
 from scene import cameras_at
 
@@ -225,19 +224,37 @@ def test_nms_never_suppresses_across_classes_and_orders_rows():
     assert len(_nms(np.zeros((0, 7)), [], [])) == 0
 
 
-def test_near_pairs_kernel_equals_the_centre_distance_matrix():
-    """kernels.near_pairs_kernel against numpy: the same-class pairs i < j of class-ordered rows with centres
-    closer than the gate, in row-major order."""
+def _nms_reference(dets, gate: float) -> np.ndarray:
+    """scale_nms_index in numpy: dense centre distances and similarities (geometry.py), then the greedy loop."""
+    order = np.lexsort((-dets.score, dets.label))
+    boxes, label = dets.boxes[order], dets.label[order]
+    boxes[:, 3:6] *= P.nms_scale[label][:, None]
+    exact = np.array([m == "iou_bev" for m in P.nms_metric])[label]
+    sim = np.where(exact[:, None], iou_bev(boxes, boxes), agiou_bev(boxes, boxes))
+    drops = ((center_distance(boxes, boxes) < gate) & (label[:, None] == label[None, :])
+             & (sim > P.nms_thre[label][:, None]))
+    alive = np.ones(len(order), bool)
+    for i in range(len(order)):
+        if alive[i]:
+            alive[i + 1:] &= ~drops[i, i + 1:]
+    return order[alive]
+
+
+def test_nms_kernel_equals_the_numpy_reference_on_crowded_random_scenes():
+    """The compiled scale-NMS keeps the rows of the dense numpy reference, in its order, on scenes crowded
+    enough that chains, exact-IoU and A-gIoU classes and the 3D gate all decide (exact duplicates included)."""
     rng = np.random.default_rng(4)
-    n = 300
-    label = np.sort(rng.integers(0, 7, n))
-    boxes = np.column_stack([rng.uniform(-15, 15, (n, 3)), rng.uniform(0.5, 5, (n, 3)), rng.uniform(-3, 3, n)])
-    boxes[1, :3] = boxes[0, :3] + [3.0, 4.0, 0.0]                # exactly at the gate: not a pair
-    label[:2] = 0
-    near = (center_distance(boxes, boxes) < 5.0) & (label[:, None] == label[None, :])
-    ref_i, ref_j = np.nonzero(np.triu(near, k=1))
-    i, j = near_pairs_kernel(boxes, label, 5.0)
-    np.testing.assert_array_equal(i, ref_i)
-    np.testing.assert_array_equal(j, ref_j)
-    assert len(i) > 50 and not np.any((i == 0) & (j == 1))
-    assert len(near_pairs_kernel(np.zeros((0, 7)), np.zeros(0, np.int64), 5.0)[0]) == 0
+    for trial in range(5):
+        n = 150
+        label = rng.integers(0, 7, n)
+        boxes = np.column_stack([rng.uniform(-6, 6, (n, 2)), rng.uniform(-1, 1, n), rng.uniform(0.5, 5, (n, 3)),
+                                 rng.uniform(-3, 3, n)])
+        boxes[1] = boxes[0]                                  # an exact duplicate
+        boxes[3, :3] = boxes[2, :3] + [3.0, 4.0, 0.0]       # exactly at the gate: never suppressed
+        label[:4] = CAR
+        dets = _dets(boxes, label, rng.uniform(0, 1, n))
+        want = _nms_reference(dets, 5.0)
+        got = scale_nms_index(dets, P, 5.0)
+        np.testing.assert_array_equal(got, want)
+        assert 20 < len(got) < n - 20
+    assert len(scale_nms_index(Detections3D.empty(), P, 5.0)) == 0

@@ -5,7 +5,7 @@ from collections import Counter
 
 import numpy as np
 
-from .kernels import dense_square, eligible_pairs, image_cost_kernel, square_lap_kernel
+from .kernels import image_cost_kernel, lap_kernel
 
 MAX_PAIRS = 5000      # eligible pairs per solve (nuScenes density: <= 100, 3x density: <= 330)
 DENSE_MAX = 600       # rows + columns up to which the dense solver is used (3x nuScenes density: <= 430)
@@ -19,7 +19,10 @@ def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAI
     below the limit (per row and column limits allow one solve over several class slices). Bounded work: of
     more than `max_pairs` eligible pairs only the `max_pairs` cheapest stay (the rest are counted in
     stats["assign_pairs_over_cap"]), and problems larger than DENSE_MAX rows + columns are solved on the
-    sparse graph of eligible pairs. Returns matched (rows, cols).
+    sparse graph of eligible pairs. Up to DENSE_MAX, one compiled call (`kernels.lap_kernel`: the (R+C)-square
+    matrix of real pairs, real-to-dummy pairs at limit/2 and dummy-to-dummy zeros, solved with the matching of
+    scipy's linear_sum_assignment without importing scipy.optimize, ~0.5 s of the node's start). Returns
+    matched (rows, cols).
     """
     cost = np.ascontiguousarray(cost, dtype=np.float64)
     r, m = cost.shape
@@ -28,41 +31,23 @@ def assign(cost: np.ndarray, row_limit, col_limit=None, max_pairs: int = MAX_PAI
             raise ValueError("assign: col_limit is required when row_limit is per row")
         col_limit = row_limit
     row_limit, col_limit = _limits(row_limit, r), _limits(col_limit, m)
-    eligible, n_pairs = eligible_pairs(cost, row_limit, col_limit)
-    if n_pairs > max_pairs:
-        i, j = np.nonzero(eligible)
-        cut = np.argsort(cost[i, j], kind="stable")[max_pairs:]
-        eligible[i[cut], j[cut]] = False
-        if stats is not None:
-            stats["assign_pairs_over_cap"] += n_pairs - max_pairs
-    rows = np.flatnonzero(eligible.any(axis=1))
-    cols = np.flatnonzero(eligible.any(axis=0))
-    if len(rows) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if len(rows) + len(cols) <= DENSE_MAX:
-        ri, ci = _solve_dense(dense_square(cost, eligible, rows, cols, row_limit, col_limit), len(rows), len(cols))
-    else:
+    ri, ci, over, status, eligible = lap_kernel(cost, row_limit, col_limit, max_pairs, DENSE_MAX)
+    if over and stats is not None:
+        stats["assign_pairs_over_cap"] += over
+    if status == 1:
+        raise ValueError("assign: no full matching (a row or column without a finite dummy limit)")
+    if status == 2:
+        rows, cols = ri, ci
         ri, ci = _solve_sparse(cost[rows][:, cols], eligible[rows][:, cols], row_limit[rows] / 2,
                                col_limit[cols] / 2)
-    return rows[ri], cols[ci]
+        return rows[ri], cols[ci]
+    return ri, ci
 
 
 def _limits(limit, n: int) -> np.ndarray:
     """A scalar or per-line limit as a contiguous (n,) float array."""
     a = np.asarray(limit, dtype=np.float64)
     return a if a.shape == (n,) and a.flags.c_contiguous else np.ascontiguousarray(np.broadcast_to(a, (n,)))
-
-
-def _solve_dense(big: np.ndarray, nr: int, nc: int):
-    """Solve the (R+C)-square matrix of `kernels.dense_square`: real pairs top-left, real-to-dummy pairs on
-    two diagonals at limit/2, dummy-to-dummy zeros (compiled: `kernels.square_lap_kernel`, the matching of scipy's
-    linear_sum_assignment without importing scipy.optimize, ~0.5 s of the node's start)."""
-    ci, feasible = square_lap_kernel(big)
-    if not feasible:
-        raise ValueError("assign: no full matching (a row or column without a finite dummy limit)")
-    ri = np.arange(len(ci))
-    real = (ri < nr) & (ci < nc)
-    return ri[real], ci[real]
 
 
 def _solve_sparse(cost: np.ndarray, eligible: np.ndarray, row_dummy: np.ndarray, col_dummy: np.ndarray):

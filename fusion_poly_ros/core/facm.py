@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .assignment import assign, match_image_boxes
-from .geometry import agiou_3d_pairs, agiou_bev_pairs, center_distance
+from .association_kernels import gated_cost_kernel
 from .projection import at_camera_stamps, project_into
 from .types import CameraView, Detections2D, Detections3D
 
@@ -36,15 +36,12 @@ class CameraMatches:
 def gated_cost_3d(dets: np.ndarray, det_label: np.ndarray, tracks: np.ndarray, track_label: np.ndarray,
                   metric: tuple[str, ...], gate: float) -> np.ndarray:
     """(N, M) cost 1 - A-gIoU (each detection row's class metric: 3D, or BEV e.g. for buses) for same-class
-    pairs with centres closer than `gate`, +inf elsewhere; the similarity is computed for those pairs only."""
-    cost = np.full((len(dets), len(tracks)), np.inf)
-    i, j = np.nonzero((det_label[:, None] == track_label[None, :]) & (center_distance(dets, tracks) < gate))
-    uses = np.array(metric)[det_label[i]]
-    for name, fn in (("agiou_3d", agiou_3d_pairs), ("agiou_bev", agiou_bev_pairs)):
-        pick = uses == name
-        if pick.any():
-            cost[i[pick], j[pick]] = 1.0 - fn(dets[i[pick]], tracks[j[pick]])
-    return cost
+    pairs with centres closer than `gate`, +inf elsewhere; the similarity is computed for those pairs only
+    (compiled: `association_kernels.gated_cost_kernel`)."""
+    bev = np.array([m == "agiou_bev" for m in metric])
+    return gated_cost_kernel(np.ascontiguousarray(dets, dtype=np.float64), np.ascontiguousarray(det_label),
+                             np.ascontiguousarray(tracks, dtype=np.float64), np.ascontiguousarray(track_label),
+                             bev, float(gate))
 
 
 def match_3d(dets: Detections3D, track_boxes: np.ndarray, track_label: np.ndarray, limit: np.ndarray,

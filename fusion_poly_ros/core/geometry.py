@@ -5,7 +5,8 @@ Boxes are (N, 7) arrays [x, y, z, w, l, h, yaw]: l runs along the heading (box x
 from __future__ import annotations
 
 import numpy as np
-import shapely
+
+from .association_kernels import bev_intersection_kernel
 
 # Box-frame corner signs (x along l, y along w, z along h); the bottom footprint is corners (2, 3, 7, 6).
 _CORNER_SIGNS = np.array([
@@ -97,12 +98,11 @@ def agiou_3d_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _bev_intersection(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Paired boxes as (K, 7) arrays and their exact footprint intersection areas (K,)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    if len(a) == 0:
-        return a, b, np.zeros(0)
-    return a, b, shapely.area(shapely.intersection(shapely.polygons(footprint(a)), shapely.polygons(footprint(b))))
+    """Paired boxes as (K, 7) arrays and their exact footprint intersection areas (K,) (compiled:
+    `association_kernels.bev_intersection_kernel`)."""
+    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, 7))
+    b = np.ascontiguousarray(np.asarray(b, dtype=np.float64).reshape(-1, 7))
+    return a, b, bev_intersection_kernel(a, b)
 
 
 def iou_bev_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:

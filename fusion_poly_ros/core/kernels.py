@@ -1,6 +1,6 @@
 """Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's solve, the box projection (cull,
-corners, pinhole, hull-image clip), the scale-NMS's near pairs, the class-gated image IoU cost of the 2D
-matchings, the LAP matrix of `assign` and the camera motion update's EKF step.
+corners, pinhole, hull-image clip), the class-gated image IoU cost of the 2D matchings, `assign`'s eligible
+pairs, LAP matrix and solve (one call) and the camera motion update's EKF step.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
 that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
@@ -9,8 +9,7 @@ instead and do the same IEEE operations in the same order as the numpy expressio
 so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
 products stay in numpy (BLAS sums in its own order, with fused multiply-adds), but for the box projection, GAAM's
 Levenberg-Marquardt solve and the camera motion update's EKF step: their small products and solves are written
-out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit. Likewise the NMS pairs' centre
-distance (numpy: einsum), which only decides pairs at the gate's edge.
+out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit.
 numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
 cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
 """
@@ -348,11 +347,8 @@ def warm_up() -> None:
                       np.zeros(1, dtype=np.int64))
     project_kernel(np.ones((1, 1, 7)), np.ones((1, 1)), np.zeros((1, 1)), np.eye(3)[None], np.eye(4)[None], size,
                    BOX_EDGES)
-    eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
-    dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
-                 np.ones(1))
-    square_lap_kernel(np.zeros((1, 1)))
-    near_pairs_kernel(np.ones((1, 7)), np.zeros(1, dtype=np.int64), 1.0)
+    lap_kernel(np.zeros((1, 1)), np.ones(1), np.ones(1), 1, 2)
+    _warm_association()
     image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
                      np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
@@ -360,6 +356,14 @@ def warm_up() -> None:
     coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
     _warm_motion()
     _warm = True
+
+
+def _warm_association() -> None:
+    """FACM's gated 3D cost and the scale-NMS (association_kernels.py), on one box."""
+    from .association_kernels import gated_cost_kernel, nms_keep_kernel
+    box, label, flag = np.ones((1, 7)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_)
+    gated_cost_kernel(box, label, box, label, flag, 1.0)
+    nms_keep_kernel(box, label, 1.0, flag, np.ones(1))
 
 
 def _warm_motion() -> None:
@@ -488,28 +492,48 @@ def square_lap_kernel(cost):
     return col_of, True
 
 
-# ---------------------------------------------------------------- scale-NMS pairs, compiled
-
 @njit(cache=True)
-def near_pairs_kernel(boxes, label, gate):
-    """The pairs (i, j), i < j, of rows ordered by class (boxes (n, 7), label (n,)) of one class whose centres
-    are closer than `gate` (Euclidean 3D, as geometry.center_distance), ordered by i, then j: (i, j) (K,)."""
-    n = len(label)
-    count = 0
-    for step in range(2):                       # count, then fill
-        i_out, j_out = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
-        k = 0
-        for i in range(n):
-            for j in range(i + 1, n):
-                if label[j] != label[i]:
-                    break
-                dx, dy, dz = boxes[i, 0] - boxes[j, 0], boxes[i, 1] - boxes[j, 1], boxes[i, 2] - boxes[j, 2]
-                if np.sqrt(dx * dx + dy * dy + dz * dz) < gate:
-                    if step == 1:
-                        i_out[k], j_out[k] = i, j
-                    k += 1
-        count = k
-    return i_out, j_out
+def lap_kernel(cost, row_limit, col_limit, max_pairs, dense_max):
+    """`assignment.assign` up to the sparse solve: the eligible pairs (`eligible_pairs`), of more than
+    `max_pairs` only the `max_pairs` cheapest (stable order: row-major among equal costs), the rows and columns
+    with an eligible pair, and for at most `dense_max` of them together the solve of `dense_square` by
+    `square_lap_kernel`. Returns (matched rows, matched cols, pairs over the cap, status: 0 solved, 1 no full
+    matching, 2 too large for the dense solve), eligible (N, M)."""
+    eligible, count = eligible_pairs(cost, row_limit, col_limit)
+    over = max(count - max_pairs, 0)
+    if over:
+        pi, pj = np.nonzero(eligible)
+        costs = np.empty(count)
+        for k in range(count):
+            costs[k] = cost[pi[k], pj[k]]
+        cut = np.argsort(costs, kind="mergesort")[max_pairs:]
+        for k in cut:
+            eligible[pi[k], pj[k]] = False
+    row_any, col_any = np.zeros(cost.shape[0], np.bool_), np.zeros(cost.shape[1], np.bool_)
+    for i in range(cost.shape[0]):
+        for j in range(cost.shape[1]):
+            if eligible[i, j]:
+                row_any[i] = col_any[j] = True
+    rows, cols = np.flatnonzero(row_any), np.flatnonzero(col_any)
+    none = np.zeros(0, np.int64)
+    if len(rows) == 0:
+        return none, none, over, 0, eligible
+    if len(rows) + len(cols) > dense_max:
+        return rows, cols, over, 2, eligible
+    col_of, feasible = square_lap_kernel(dense_square(cost, eligible, rows, cols, row_limit, col_limit))
+    if not feasible:
+        return none, none, over, 1, eligible
+    nr, nc = len(rows), len(cols)
+    k = 0
+    for r in range(nr):
+        k += col_of[r] < nc
+    out_r, out_c = np.empty(k, np.int64), np.empty(k, np.int64)
+    k = 0
+    for r in range(nr):
+        if col_of[r] < nc:
+            out_r[k], out_c[k] = rows[r], cols[col_of[r]]
+            k += 1
+    return out_r, out_c, over, 0, eligible
 
 
 # ---------------------------------------------------------------- box projection, compiled

@@ -9,8 +9,7 @@ import numpy as np
 from .assignment import match_image_boxes
 from .config import ClassParams
 from .coverage import covered_from_valid
-from .geometry import agiou_bev_pairs, iou_bev_pairs
-from .kernels import near_pairs_kernel
+from .association_kernels import nms_keep_kernel
 from .projection import project_into
 from .types import CLASSES, CameraView, Detections2D, Detections3D
 
@@ -153,23 +152,7 @@ def scale_nms_index(dets: Detections3D, params: ClassParams, gate: float) -> np.
     a kept row ranked before it has its centre within `gate` and a similarity above `nms_thre` (boxes scaled by
     `nms_scale`; `nms_metric`: A-gIoU or exact IoU in BEV)."""
     order = np.lexsort((-dets.score, dets.label))
-    boxes, label = dets.boxes[order], dets.label[order]
+    boxes, label = dets.boxes[order], dets.label[order].astype(np.int64)
     boxes[:, 3:6] *= params.nms_scale[label][:, None]
-    i, j = near_pairs_kernel(boxes, label.astype(np.int64), gate)     # ranked same-class pairs within the gate
-    exact = np.array([m == "iou_bev" for m in params.nms_metric])[label[i]]
-    sim = np.empty(len(i))
-    sim[~exact] = agiou_bev_pairs(boxes[i[~exact]], boxes[j[~exact]])
-    sim[exact] = iou_bev_pairs(boxes[i[exact]], boxes[j[exact]])
-    suppress = sim > params.nms_thre[label[i]]
-    return order[_greedy(len(order), i[suppress], j[suppress])]
-
-
-def _greedy(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """Indices of n ranked rows kept by greedy NMS, given that row i[k] suppresses row j[k] (i[k] < j[k], i
-    ascending): a row suppresses only while it is kept itself."""
-    alive = np.ones(n, dtype=bool)
-    starts = np.flatnonzero(np.r_[True, i[1:] != i[:-1]]) if len(i) else np.zeros(0, np.int64)
-    for a, b in zip(starts, np.r_[starts[1:], len(i)]):        # only rows that can suppress anything
-        if alive[i[a]]:
-            alive[j[a:b]] = False
-    return np.flatnonzero(alive)
+    exact = np.array([m == "iou_bev" for m in params.nms_metric])
+    return order[nms_keep_kernel(boxes, label, float(gate), exact, np.asarray(params.nms_thre, dtype=np.float64))]

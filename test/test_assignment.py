@@ -206,3 +206,41 @@ def test_square_lap_kernel_equals_scipy_including_ties(kind):
         cols, feasible = square_lap_kernel(cost)
         assert feasible
         np.testing.assert_array_equal(cols, linear_sum_assignment(cost)[1])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_assign_by_components_equals_one_square_solve(seed):
+    """assign solves each connected component of the eligible pairs on its own: on crowded sparse problems
+    (~40 x 60, class and distance-like gates, many components, some chains) it returns the matching of the
+    single (R+C)-square solve of every eligible row and column (the solver before the split)."""
+    from fusion_poly_ros.core.kernels import dense_square, eligible_pairs, square_lap_kernel
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        r, m = int(rng.integers(20, 60)), int(rng.integers(20, 80))
+        cost = rng.uniform(0.0, 1.6, (r, m))
+        near = np.abs(rng.uniform(0, 30, r)[:, None] - rng.uniform(0, 30, m)[None, :]) < 1.0
+        cost[~near] = np.inf
+        row_limit, col_limit = rng.choice([0.5, 1.1, 1.8], r), rng.choice([0.5, 1.1, 1.8], m)
+        eligible, _ = eligible_pairs(cost, row_limit, col_limit)
+        rows, cols = np.flatnonzero(eligible.any(1)), np.flatnonzero(eligible.any(0))
+        want_r, want_c = np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if len(rows):
+            col_of, _ = square_lap_kernel(dense_square(cost, eligible, rows, cols, row_limit, col_limit))
+            real = col_of[:len(rows)] < len(cols)
+            want_r, want_c = rows[real], cols[col_of[:len(rows)][real]]
+        got_r, got_c = assign(cost, row_limit, col_limit)
+        np.testing.assert_array_equal(got_r, want_r)
+        np.testing.assert_array_equal(got_c, want_c)
+
+
+def test_single_pair_rule_equals_the_square_solve_including_ties():
+    """kernels._pair_matched (a component of one eligible pair) decides as square_lap_kernel on
+    [[c, a], [b, 0]], on random and tied values: c equal to a, c - a equal to b, zero dummies."""
+    from fusion_poly_ros.core.kernels import _pair_matched, square_lap_kernel
+    rng = np.random.default_rng(5)
+    cases = [(c, a, b) for c, a, b in rng.choice([0.0, 0.25, 0.5, 0.55, 0.75, 0.9, 1.0], (400, 3))]
+    cases += [tuple(v) for v in rng.uniform(0, 1, (400, 3))]
+    cases += [(0.3, 0.1, 0.2), (0.7, 0.35, 0.35), (0.5, 0.5, 0.0), (0.0, 0.0, 0.0), (0.1 + 0.2, 0.1, 0.2)]
+    for c, a, b in cases:
+        cols, _ = square_lap_kernel(np.array([[c, a], [b, 0.0]]))
+        assert _pair_matched(c, a, b) == (cols[0] == 0), (c, a, b)

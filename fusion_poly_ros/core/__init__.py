@@ -1,1 +1,1 @@
-"""Pure numpy/scipy/shapely tracking core (no ROS imports)."""
+"""Pure numpy/scipy/numba tracking core (no ROS imports)."""

@@ -497,7 +497,8 @@ def lap_kernel(cost, row_limit, col_limit, max_pairs, dense_max):
     """`assignment.assign` up to the sparse solve: the eligible pairs (`eligible_pairs`), of more than
     `max_pairs` only the `max_pairs` cheapest (stable order: row-major among equal costs), the rows and columns
     with an eligible pair, and for at most `dense_max` of them together the solve of `dense_square` by
-    `square_lap_kernel`. Returns (matched rows, matched cols, pairs over the cap, status: 0 solved, 1 no full
+    `square_lap_kernel`, one connected component of the eligible pairs at a time (the optimum is the same;
+    at ~35 + 35 rows and columns of ~40 pairs that is ~50x less work than one square of all). Returns (matched rows, matched cols, pairs over the cap, status: 0 solved, 1 no full
     matching, 2 too large for the dense solve), eligible (N, M)."""
     eligible, count = eligible_pairs(cost, row_limit, col_limit)
     over = max(count - max_pairs, 0)
@@ -520,20 +521,66 @@ def lap_kernel(cost, row_limit, col_limit, max_pairs, dense_max):
         return none, none, over, 0, eligible
     if len(rows) + len(cols) > dense_max:
         return rows, cols, over, 2, eligible
-    col_of, feasible = square_lap_kernel(dense_square(cost, eligible, rows, cols, row_limit, col_limit))
-    if not feasible:
-        return none, none, over, 1, eligible
+    partner = np.full(len(rows), -1)                  # per eligible row: its matched column (-1: its dummy)
+    comp = _components(eligible, rows, cols)
+    size = np.bincount(comp)
+    for c in range(len(size)):
+        if size[c] == 2:                              # one pair: the solve's own decision, written out
+            a, b = np.flatnonzero(comp == c)
+            if _pair_matched(cost[rows[a], cols[b - len(rows)]], row_limit[rows[a]] / 2,
+                             col_limit[cols[b - len(rows)]] / 2):
+                partner[a] = cols[b - len(rows)]
+            continue
+        sub_r, sub_c = rows[comp[:len(rows)] == c], cols[comp[len(rows):] == c]
+        col_of, feasible = square_lap_kernel(dense_square(cost, eligible, sub_r, sub_c, row_limit, col_limit))
+        if not feasible:
+            return none, none, over, 1, eligible
+        at = np.flatnonzero(comp[:len(rows)] == c)
+        for a in range(len(sub_r)):
+            if col_of[a] < len(sub_c):
+                partner[at[a]] = sub_c[col_of[a]]
+    matched = np.flatnonzero(partner >= 0)
+    return rows[matched], partner[matched], over, 0, eligible
+
+
+@njit(cache=True)
+def _pair_matched(c: float, row_dummy: float, col_dummy: float) -> bool:
+    """What `square_lap_kernel` does with [[c, row_dummy], [col_dummy, 0]]: row 0 takes column 0 at once if c is
+    at most its dummy's cost (on a tie the unmatched column wins), else it goes to its dummy and row 1's
+    search takes column 0 from it only if the reduced cost c - row_dummy is strictly below col_dummy."""
+    return c <= row_dummy or c - row_dummy < col_dummy
+
+
+@njit(cache=True)
+def _components(eligible, rows, cols):
+    """Connected components of the bipartite graph of eligible pairs among `rows` and `cols`: a label
+    0..K-1 per row, then per column (R + C,), numbered by their first row. The LAP of `dense_square` splits
+    into them: a row or column outside a component is matched to its own dummy at no cost to the others."""
     nr, nc = len(rows), len(cols)
-    k = 0
-    for r in range(nr):
-        k += col_of[r] < nc
-    out_r, out_c = np.empty(k, np.int64), np.empty(k, np.int64)
-    k = 0
-    for r in range(nr):
-        if col_of[r] < nc:
-            out_r[k], out_c[k] = rows[r], cols[col_of[r]]
-            k += 1
-    return out_r, out_c, over, 0, eligible
+    root = np.arange(nr + nc)
+    for a in range(nr):
+        for b in range(nc):
+            if eligible[rows[a], cols[b]]:
+                x, y = _find(root, a), _find(root, nr + b)
+                if x != y:
+                    root[max(x, y)] = min(x, y)
+    label = np.full(nr + nc, -1)
+    count = 0
+    for k in range(nr + nc):
+        r = _find(root, k)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        label[k] = label[r]
+    return label
+
+
+@njit(cache=True)
+def _find(root, k: int) -> int:
+    while root[k] != k:
+        root[k] = root[root[k]]
+        k = root[k]
+    return k
 
 
 # ---------------------------------------------------------------- box projection, compiled

@@ -155,4 +155,5 @@ def scale_nms_index(dets: Detections3D, params: ClassParams, gate: float) -> np.
     boxes, label = dets.boxes[order], dets.label[order].astype(np.int64)
     boxes[:, 3:6] *= params.nms_scale[label][:, None]
     exact = np.array([m == "iou_bev" for m in params.nms_metric])
-    return order[nms_keep_kernel(boxes, label, float(gate), exact, np.asarray(params.nms_thre, dtype=np.float64))]
+    thre = np.array(params.nms_thre, dtype=np.float64)                  # writeable, as the warmed signature
+    return order[nms_keep_kernel(boxes, label, float(gate), exact, thre)]

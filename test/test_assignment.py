@@ -206,3 +206,101 @@ def test_square_lap_kernel_equals_scipy_including_ties(kind):
         cols, feasible = square_lap_kernel(cost)
         assert feasible
         np.testing.assert_array_equal(cols, linear_sum_assignment(cost)[1])
+
+
+def _image_case(rng, cameras: int, n: int, m_max: int):
+    """Random projections (C, n, 4) with validity, labels of 3 classes, and per camera 0..m_max detections that
+    overlap them (some cameras empty)."""
+    from fusion_poly_ros.core.types import Detections2D
+    centre = rng.uniform(0, 200, (cameras, n, 2))
+    half = rng.uniform(5, 30, (cameras, n, 2))
+    box2d = np.concatenate([centre - half, centre + half], axis=2)
+    valid = rng.random((cameras, n)) > 0.2
+    label = rng.integers(0, 3, n)
+    dets = []
+    for c in range(cameras):
+        m = int(rng.integers(0, m_max + 1)) if c else 0
+        src = rng.integers(0, n, m)
+        b = box2d[c, src] + rng.normal(0, 6, (m, 4))
+        boxes = np.column_stack([np.minimum(b[:, 0], b[:, 2]), np.minimum(b[:, 1], b[:, 3]),
+                                 np.maximum(b[:, 0], b[:, 2]), np.maximum(b[:, 1], b[:, 3])])
+        lab = np.where(rng.random(m) < 0.8, label[src], rng.integers(0, 3, m))
+        dets.append(Detections2D(boxes, rng.random(m), lab))
+    return box2d, valid, label, dets
+
+
+def _per_camera_reference(box2d, valid, label, row_limit, dets, col_limit_of):
+    """The matching of each camera alone: assign on gated_cost(iou_2d), concatenated as (rows, cols, cameras)."""
+    from fusion_poly_ros.core.geometry import iou_2d
+    parts = [(np.zeros(0, np.int64),) * 3]
+    for c, d in enumerate(dets):
+        if not len(d):
+            continue
+        cost = gated_cost(iou_2d(box2d[c], d.boxes, valid[c]), label, d.label)
+        r, k = assign(cost, row_limit, col_limit_of(d), assignment.MAX_PAIRS)
+        parts.append((r, k, np.full(len(r), c)))
+    return tuple(np.concatenate(p) for p in zip(*parts))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_match_image_boxes_of_all_cameras_equals_each_camera_alone(seed):
+    """One call over 6 cameras (one without detections, labels gating, invalid rows, per-class limits, some
+    limits of 1 where invalid rows at IoU 0 may match) gives each camera's own assign matching."""
+    from fusion_poly_ros.core.assignment import concat_dets, match_image_boxes
+    rng = np.random.default_rng(seed)
+    box2d, valid, label, dets = _image_case(rng, 6, int(rng.integers(1, 40)), 30)
+    limits = np.array([0.5, 0.8, 1.0 if seed % 2 else 0.7])
+    d2, start = concat_dets(dets)
+    got = match_image_boxes(box2d, valid, label, limits[label], d2, start, limits[d2.label])
+    want = _per_camera_reference(box2d, valid, label, limits[label], dets, lambda d: limits[d.label])
+    assert len(want[0]) > 0
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+
+
+def test_match_image_boxes_leaves_cameras_beyond_the_dense_size_to_assign(monkeypatch):
+    """A camera with more eligible rows + columns than DENSE_MAX (here lowered to 12) or more eligible pairs
+    than MAX_PAIRS is solved by assign (sparse solver, pair cap counted); the others by the kernel; the
+    result is each camera's own matching in camera order."""
+    from fusion_poly_ros.core.assignment import concat_dets, match_image_boxes
+    rng = np.random.default_rng(11)
+    box2d, valid, label, dets = _image_case(rng, 4, 30, 25)
+    d2, start = concat_dets(dets)
+    limits = np.full(3, 0.9)
+    solved, left_to_assign = assignment._with_assign, []
+    monkeypatch.setattr(assignment, "_with_assign", lambda *a: left_to_assign.append(a[3]) or solved(*a))
+    monkeypatch.setattr(assignment, "DENSE_MAX", 12)
+    want = _per_camera_reference(box2d, valid, label, limits[label], dets, lambda d: limits[d.label])
+    got = match_image_boxes(box2d, valid, label, limits[label], d2, start, limits[d2.label])
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+    monkeypatch.setattr(assignment, "MAX_PAIRS", 3)
+    stats = Counter()
+    want = _per_camera_reference(box2d, valid, label, limits[label], dets, lambda d: limits[d.label])
+    got = match_image_boxes(box2d, valid, label, limits[label], d2, start, limits[d2.label], stats)
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+    assert stats["assign_pairs_over_cap"] > 0
+    assert 0 < len(left_to_assign[0]) < sum(len(d) > 0 for d in dets) and len(left_to_assign[1])
+
+
+def test_match_image_boxes_hand_case_and_empty_inputs():
+    """Camera 0 has no detections; in camera 1, track 0 [0, 0, 10, 10] overlaps detection 1 [0, 0, 10, 8]
+    (IoU 0.8) and detection 0 [5, 0, 15, 10] (IoU 1/3), track 1 is invalid: (row 0, col 1, camera 1) only.
+    No tracks, or no cameras, give no matches."""
+    from fusion_poly_ros.core.assignment import concat_dets, match_image_boxes
+    from fusion_poly_ros.core.types import Detections2D
+    box2d = np.array([[[0, 0, 10, 10], [0, 0, 10, 8]]] * 2, dtype=float)
+    valid = np.array([[True, False], [True, False]])
+    dets = [Detections2D.empty(), Detections2D(np.array([[5.0, 0, 15, 10], [0, 0, 10, 8]]), np.ones(2), [0, 0])]
+    d2, start = concat_dets(dets)
+    rows, cols, cam = match_image_boxes(box2d, valid, np.zeros(2, np.int64), np.full(2, 0.7), d2, start,
+                                        np.full(2, 0.7))
+    assert (rows.tolist(), cols.tolist(), cam.tolist()) == ([0], [1], [1])
+    rows, _, _ = match_image_boxes(np.zeros((2, 0, 4)), np.zeros((2, 0), bool), np.zeros(0, np.int64), np.zeros(0),
+                                   d2, start, np.full(2, 0.7))
+    assert len(rows) == 0
+    d0, s0 = concat_dets([])
+    rows, _, _ = match_image_boxes(np.zeros((0, 2, 4)), np.zeros((0, 2), bool), np.zeros(2, np.int64),
+                                   np.full(2, 0.7), d0, s0, np.zeros(0))
+    assert len(rows) == 0

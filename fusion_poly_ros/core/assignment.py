@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 
 import numpy as np
 
-from .kernels import dense_square, eligible_pairs, image_cost_kernel, square_lap_kernel
+from .kernels import dense_square, eligible_pairs, image_cost_kernel, image_match_kernel, square_lap_kernel
+from .types import Detections2D
 
 MAX_PAIRS = 5000      # eligible pairs per solve (nuScenes density: <= 100, 3x density: <= 330)
 DENSE_MAX = 600       # rows + columns up to which the dense solver is used (3x nuScenes density: <= 430)
@@ -96,22 +98,46 @@ def gated_cost(similarity: np.ndarray, row_label: np.ndarray, col_label: np.ndar
 
 
 def match_image_boxes(box2d: np.ndarray, valid: np.ndarray, row_label: np.ndarray, row_limit: np.ndarray,
-                      det_boxes: np.ndarray, det_label: np.ndarray, col_limit: np.ndarray,
-                      stats: Counter | None = None):
-    """`assign` on cost 1 - IoU2D, class-gated, of projected boxes (rows; invalid ones have IoU 0) to 2D
-    detections (compiled: `kernels.image_cost_kernel`). The cost matrix is built for the valid rows only when
-    no limit pair reaches 1, where an invalid row's cost could not be eligible. Returns matched (rows, cols)."""
-    row_limit = np.asarray(row_limit, dtype=np.float64)
-    col_limit = np.asarray(col_limit, dtype=np.float64)
-    valid = np.asarray(valid, dtype=bool)
-    if len(row_limit) and len(col_limit) and min(row_limit.max(), col_limit.max()) < 1.0:
-        rows = np.flatnonzero(valid)
-    else:
-        rows = np.arange(len(box2d))
-    a = np.ascontiguousarray(np.asarray(box2d, dtype=np.float64).reshape(-1, 4)[rows])
-    b = np.ascontiguousarray(np.asarray(det_boxes, dtype=np.float64).reshape(-1, 4))
-    labels = np.ascontiguousarray(np.asarray(row_label, dtype=np.int64)[rows])
-    cost = image_cost_kernel(a, b, np.ascontiguousarray(valid[rows]), labels,
-                             np.ascontiguousarray(det_label, dtype=np.int64))
-    r, c = assign(cost, row_limit[rows], col_limit, stats=stats)
-    return rows[r], c
+                      dets: Detections2D, start: np.ndarray, col_limit: np.ndarray,
+                      stats: Counter | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`assign` on cost 1 - IoU2D, class-gated, per camera: the projected boxes (C, N, 4) (invalid ones have IoU
+    0; labels and limits (N,) are the same in every camera) against each camera's 2D detections, `dets` of all
+    cameras concatenated, camera c's at start[c]:start[c + 1] (`concat_dets`), col_limit (M,). One compiled call
+    (`kernels.image_match_kernel`); a camera beyond the dense solver's size is solved by `assign` itself.
+    Returns matched (rows, cols, cameras), cols into the camera's own detections, by camera, then row."""
+    shape = (len(start) - 1, len(row_label))
+    a = np.ascontiguousarray(box2d, dtype=np.float64).reshape(shape + (4,))
+    ok = np.ascontiguousarray(valid, dtype=bool).reshape(shape)
+    label = np.ascontiguousarray(row_label, dtype=np.int64)
+    row_limit = np.ascontiguousarray(row_limit, dtype=np.float64)
+    col_limit = np.ascontiguousarray(col_limit, dtype=np.float64)
+    start = np.ascontiguousarray(start, dtype=np.int64)
+    rows, cols, cam, left = image_match_kernel(a, ok, label, row_limit, dets.boxes, dets.label, col_limit, start,
+                                               MAX_PAIRS, DENSE_MAX)
+    if left.any():
+        rows, cols, cam = _with_assign(rows, cols, cam, np.flatnonzero(left), a, ok, label, row_limit, dets, start,
+                                       col_limit, stats)
+    return rows, cols - start[cam], cam
+
+
+def _with_assign(rows, cols, cam, left, a, valid, label, row_limit, dets, start, col_limit, stats):
+    """The kernel's matches with those of the cameras it `left`, solved by `assign` on the same cost."""
+    parts = [(rows, cols, cam)]
+    for c in left:
+        s, e = start[c], start[c + 1]
+        cost = image_cost_kernel(a[c], dets.boxes[s:e], valid[c], label, dets.label[s:e])
+        r, k = assign(cost, row_limit, col_limit[s:e], MAX_PAIRS, stats)
+        parts.append((r, s + k, np.full(len(r), c)))
+    rows, cols, cam = (np.concatenate(p) for p in zip(*parts))
+    order = np.argsort(cam, kind="stable")
+    return rows[order], cols[order], cam[order]
+
+
+def concat_dets(dets2d: Sequence[Detections2D]) -> tuple[Detections2D, np.ndarray]:
+    """The cameras' detections concatenated, and where each camera's start (C + 1,)."""
+    start = np.zeros(len(dets2d) + 1, np.int64)
+    start[1:] = np.cumsum([len(d) for d in dets2d])
+    if not len(dets2d):
+        return Detections2D.empty(), start
+    return Detections2D(np.concatenate([d.boxes for d in dets2d]), np.concatenate([d.score for d in dets2d]),
+                        np.concatenate([d.label for d in dets2d])), start

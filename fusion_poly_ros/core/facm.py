@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import assign, match_image_boxes
+from .assignment import assign, concat_dets, match_image_boxes
 from .geometry import agiou_3d_pairs, agiou_bev_pairs, center_distance
 from .projection import at_camera_stamps, project_into
 from .types import CameraView, Detections2D, Detections3D
@@ -79,13 +79,7 @@ def match_projected(projected: tuple[np.ndarray, np.ndarray], track_label: np.nd
                     stats: Counter | None = None) -> CameraMatches:
     """`match_2d` of tracks already projected (`project_tracks`) into the cameras of `dets2d`."""
     box2d, valid = projected
-    out = []
-    for c, d2 in enumerate(dets2d):
-        if len(d2) == 0:
-            continue
-        rows, cols = match_image_boxes(box2d[c], valid[c], track_label, limit[track_label], d2.boxes, d2.label,
-                                       limit[d2.label], stats)
-        out.append((rows, np.full_like(rows, c), cols, d2.score[cols]))
-    if not out:
-        return CameraMatches.empty()
-    return CameraMatches(*(np.concatenate(parts) for parts in zip(*out)))
+    dets, start = concat_dets(dets2d)
+    rows, cols, cam = match_image_boxes(box2d, valid, track_label, limit[track_label], dets, start,
+                                        limit[dets.label], stats)
+    return CameraMatches(rows, cam, cols, dets.score[start[cam] + cols])

@@ -334,7 +334,8 @@ def warm_up() -> None:
     """Load (or, on a machine's first run, compile) every kernel a tick uses now, on tiny inputs, so that no tick
     pays for it: loading the cached machine code takes a few hundred ms once per process. Not loaded:
     `iou_gradient_kernel` and `clip_bounds_kernel`, which only the numpy references (`gaam._lm_iterations` of
-    analytic problems, `projection.clip_hull_bounds`) call."""
+    analytic problems, `projection.clip_hull_bounds`) call, and `image_cost_kernel` alone, which only image
+    matchings beyond the dense solver's size call (`image_match_kernel` holds its own copy)."""
     global _warm
     if _warm:
         return
@@ -344,14 +345,14 @@ def warm_up() -> None:
     clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
     gaam_lm_kernel(np.ones((1, 3)), np.ones((1, 3, 3)), pix, size, np.ones((1, 4)), np.ones(1), np.ones((1, 3)), 1,
                    BOX_EDGES)
-    image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
-                      np.zeros(1, dtype=np.int64))
     project_kernel(np.ones((1, 1, 7)), np.ones((1, 1)), np.zeros((1, 1)), np.eye(3)[None], np.eye(4)[None], size,
                    BOX_EDGES)
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
     square_lap_kernel(np.zeros((1, 1)))
+    image_match_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64), np.ones(1),
+                       np.ones((1, 4)), np.zeros(1, dtype=np.int64), np.ones(1), np.array([0, 1]), 1, 2)
     near_pairs_kernel(np.ones((1, 7)), np.zeros(1, dtype=np.int64), 1.0)
     image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
                      np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
@@ -486,6 +487,57 @@ def square_lap_kernel(cost):
             if i == start:
                 break
     return col_of, True
+
+
+# ---------------------------------------------------------------- the cameras' image matchings, one call
+
+@njit(cache=True)
+def image_match_kernel(a, valid, label_a, row_limit, b, label_b, col_limit, start, max_pairs, dense_max):
+    """`assignment.match_image_boxes` of C cameras in one call: projected boxes a (C, N, 4), valid (C, N), with
+    labels and limits (N,) shared by the cameras, against their detections concatenated, b (M, 4), label_b and
+    col_limit (M,), camera c's at start[c]:start[c + 1]. Each camera is solved as `assign` solves it (the same
+    cost, eligible pairs, dense matrix and solver); a camera with more than `max_pairs` eligible pairs, more than
+    `dense_max` eligible rows + columns or no full matching is left to `assign` (`left`, (C,)). Returns matched
+    rows, columns into b and cameras (K,), by camera, then row, and `left`."""
+    C, M = a.shape[0], b.shape[0]
+    rows_out, cols_out = np.empty(M, dtype=np.int64), np.empty(M, dtype=np.int64)
+    cam_out = np.empty(M, dtype=np.int64)
+    left = np.zeros(C, dtype=np.bool_)
+    k = 0
+    for c in range(C):
+        s, e = start[c], start[c + 1]
+        if e == s or a.shape[1] == 0:
+            continue
+        cost = image_cost_kernel(a[c], b[s:e], valid[c], label_a, label_b[s:e])
+        eligible, count = eligible_pairs(cost, row_limit, col_limit[s:e])
+        rows, cols = _lines_with_pairs(eligible)
+        if len(rows) == 0:
+            continue
+        if count > max_pairs or len(rows) + len(cols) > dense_max:
+            left[c] = True
+            continue
+        col_of, feasible = square_lap_kernel(dense_square(cost, eligible, rows, cols, row_limit, col_limit[s:e]))
+        if not feasible:
+            left[c] = True
+            continue
+        for r in range(len(rows)):
+            if col_of[r] < len(cols):
+                rows_out[k], cols_out[k], cam_out[k] = rows[r], s + cols[col_of[r]], c
+                k += 1
+    return rows_out[:k].copy(), cols_out[:k].copy(), cam_out[:k].copy(), left
+
+
+@njit(cache=True)
+def _lines_with_pairs(eligible):
+    """The rows and the columns (ascending) of an (N, M) mask that hold an eligible pair."""
+    n, m = eligible.shape
+    row_any, col_any = np.zeros(n, dtype=np.bool_), np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        for j in range(m):
+            if eligible[i, j]:
+                row_any[i] = True
+                col_any[j] = True
+    return np.flatnonzero(row_any), np.flatnonzero(col_any)
 
 
 # ---------------------------------------------------------------- scale-NMS pairs, compiled

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import match_image_boxes
+from .assignment import concat_dets, match_image_boxes
 from .config import ClassParams
 from .coverage import covered_from_valid
 from .geometry import agiou_bev_pairs, iou_bev_pairs
@@ -77,41 +77,30 @@ def validate_2d(dets: Detections2D, drops: Counter) -> Detections2D:
 def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParams,
          integer_projection: bool, stats: Counter | None = None) -> FusedDetections:
     """Per camera, match projected 3D boxes to 2D boxes by IoU (per-class cost limits); group the results."""
-    pairs = []                                          # (det, camera, det2d) per match
-    pure2d = []
     box2d, valid = project_into(dets.boxes, cameras, integer_projection)     # (C, N, 4), (C, N)
-    for c, cam in enumerate(cameras):
-        d2 = cam.dets
-        if len(d2) == 0 or len(dets) == 0:
-            pure2d.append(d2)
-            continue
-        rows, cols = match_image_boxes(box2d[c], valid[c], dets.label, params.fusion_thre[dets.label], d2.boxes,
-                                       d2.label, params.fusion_thre[d2.label], stats)
-        order = np.lexsort((rows, dets.label[rows]))    # class order, then 3D index, as the reference
-        rows, cols = rows[order], cols[order]
-        pairs.append(np.stack([rows, np.full_like(rows, c), cols], axis=1))
-        matched = np.zeros(len(d2), dtype=bool)
-        matched[cols] = True
-        pure2d.append(d2.subset(~matched))
-    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 3), np.int64)
-    out = _group(dets, cameras, pairs, tuple(pure2d))
+    d2, start = concat_dets([cam.dets for cam in cameras])
+    rows, cols, cam = match_image_boxes(box2d, valid, dets.label, params.fusion_thre[dets.label], d2, start,
+                                        params.fusion_thre[d2.label], stats)
+    order = np.lexsort((rows, dets.label[rows], cam))   # per camera: class order, then 3D index, as the reference
+    pairs = np.stack([rows[order], cam[order], (start[cam] + cols)[order]], axis=1)
+    matched = np.zeros(len(d2), dtype=bool)
+    matched[pairs[:, 2]] = True
+    pure2d = tuple(cam.dets.subset(~matched[start[c]:start[c + 1]]) if len(dets) else cam.dets
+                   for c, cam in enumerate(cameras))
+    out = _group(dets, d2, pairs, pure2d)
     is_mix = np.zeros(len(dets), dtype=bool)
     is_mix[pairs[:, 0]] = True
     out.pure3d_covered = covered_from_valid(valid.reshape(len(cameras), len(dets)))[~is_mix]
     return out
 
 
-def _group(dets: Detections3D, cameras: tuple[CameraView, ...], pairs: np.ndarray,
-           pure2d: tuple[Detections2D, ...]) -> FusedDetections:
-    """Mix rows keep every partner: max 2D score, and the largest-area partner for GAAM."""
+def _group(dets: Detections3D, d2: Detections2D, pairs: np.ndarray, pure2d: tuple[Detections2D, ...]
+           ) -> FusedDetections:
+    """Mix rows keep every partner (pairs of (3D row, camera, row of the cameras' concatenated 2D detections
+    `d2`)): max 2D score, and the largest-area partner for GAAM."""
     n = len(dets)
-    det_idx, cam_idx, d2_idx = pairs.T if len(pairs) else (np.zeros(0, np.int64),) * 3
-    box2d = np.zeros((len(pairs), 4))
-    score2d = np.zeros(len(pairs))
-    for c in np.unique(cam_idx):
-        sel = cam_idx == c
-        box2d[sel] = cameras[c].dets.boxes[d2_idx[sel]]
-        score2d[sel] = cameras[c].dets.score[d2_idx[sel]]
+    det_idx, cam_idx, d2_idx = pairs.T
+    box2d, score2d = d2.boxes[d2_idx], d2.score[d2_idx]
     area = (box2d[:, 2] - box2d[:, 0]) * (box2d[:, 3] - box2d[:, 1])
     uniq, first = np.unique(det_idx, return_index=True)
     mix_ids = uniq[np.argsort(first, kind="stable")]   # first-insertion order

@@ -495,28 +495,31 @@ def square_lap_kernel(cost):
 def image_match_kernel(a, valid, label_a, row_limit, b, label_b, col_limit, start, max_pairs, dense_max):
     """`assignment.match_image_boxes` of C cameras in one call: projected boxes a (C, N, 4), valid (C, N), with
     labels and limits (N,) shared by the cameras, against their detections concatenated, b (M, 4), label_b and
-    col_limit (M,), camera c's at start[c]:start[c + 1]. Each camera is solved as `assign` solves it (the same
-    cost, eligible pairs, dense matrix and solver); a camera with more than `max_pairs` eligible pairs, more than
-    `dense_max` eligible rows + columns or no full matching is left to `assign` (`left`, (C,)). Returns matched
-    rows, columns into b and cameras (K,), by camera, then row, and `left`."""
-    C, M = a.shape[0], b.shape[0]
+    col_limit (M,), camera c's at start[c]:start[c + 1]. Each camera is solved as `assign` solves it (the
+    eligible pairs of `image_cost_kernel`'s cost, the matrix of `dense_square`, the same solver); a camera with
+    more than `max_pairs` eligible pairs, more than `dense_max` eligible rows + columns or no full matching is
+    left to `assign` (`left`, (C,)). Returns matched rows, columns into b and cameras (K,), by camera, then row,
+    and `left`."""
+    C, N, M = a.shape[0], a.shape[1], b.shape[0]
     rows_out, cols_out = np.empty(M, dtype=np.int64), np.empty(M, dtype=np.int64)
     cam_out = np.empty(M, dtype=np.int64)
     left = np.zeros(C, dtype=np.bool_)
     k = 0
     for c in range(C):
         s, e = start[c], start[c + 1]
-        if e == s or a.shape[1] == 0:
+        if e == s or N == 0:
             continue
-        cost = image_cost_kernel(a[c], b[s:e], valid[c], label_a, label_b[s:e])
-        eligible, count = eligible_pairs(cost, row_limit, col_limit[s:e])
-        rows, cols = _lines_with_pairs(eligible)
+        pi, pj, pcost = _eligible_image_pairs(a[c], valid[c], label_a, row_limit, b[s:e], label_b[s:e],
+                                              col_limit[s:e])
+        rows, row_at = _ranks(pi, N)
+        cols, col_at = _ranks(pj, e - s)
         if len(rows) == 0:
             continue
-        if count > max_pairs or len(rows) + len(cols) > dense_max:
+        if len(pi) > max_pairs or len(rows) + len(cols) > dense_max:
             left[c] = True
             continue
-        col_of, feasible = square_lap_kernel(dense_square(cost, eligible, rows, cols, row_limit, col_limit[s:e]))
+        big = _dense_from_pairs(row_at[pi], col_at[pj], pcost, row_limit[rows], col_limit[s:e][cols])
+        col_of, feasible = square_lap_kernel(big)
         if not feasible:
             left[c] = True
             continue
@@ -528,16 +531,63 @@ def image_match_kernel(a, valid, label_a, row_limit, b, label_b, col_limit, star
 
 
 @njit(cache=True)
-def _lines_with_pairs(eligible):
-    """The rows and the columns (ascending) of an (N, M) mask that hold an eligible pair."""
-    n, m = eligible.shape
-    row_any, col_any = np.zeros(n, dtype=np.bool_), np.zeros(m, dtype=np.bool_)
+def _eligible_image_pairs(a, valid_a, label_a, row_limit, b, label_b, col_limit):
+    """The pairs (i, j) of `eligible_pairs` on `image_cost_kernel`'s cost, in row-major order, with their cost,
+    computed for the same-class pairs only (an invalid row costs 1, IoU 0: eligible only at limits of 1)."""
+    n, m = a.shape[0], b.shape[0]
+    pi, pj, pcost = np.empty(n * m, dtype=np.int64), np.empty(n * m, dtype=np.int64), np.empty(n * m)
+    k = 0
     for i in range(n):
+        if not valid_a[i] and not row_limit[i] >= 1.0:
+            continue
+        area_a = (a[i, 2] - a[i, 0]) * (a[i, 3] - a[i, 1])
         for j in range(m):
-            if eligible[i, j]:
-                row_any[i] = True
-                col_any[j] = True
-    return np.flatnonzero(row_any), np.flatnonzero(col_any)
+            if label_a[i] != label_b[j]:
+                continue
+            iou = 0.0
+            if valid_a[i]:
+                iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
+                ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
+                inter = iw * ih
+                union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
+                iou = inter / union if union > 0 else 0.0
+            cost = 1.0 - iou
+            if cost != cost or cost == np.inf or cost == -np.inf:
+                continue
+            if cost <= _nan_min(row_limit[i], col_limit[j]):
+                pi[k], pj[k], pcost[k] = i, j, cost
+                k += 1
+    return pi[:k], pj[:k], pcost[:k]
+
+
+@njit(cache=True)
+def _ranks(idx, n):
+    """The distinct values of idx (< n) ascending, and each value's rank among them (n,)."""
+    seen = np.zeros(n, dtype=np.bool_)
+    for v in idx:
+        seen[v] = True
+    values = np.flatnonzero(seen)
+    at = np.full(n, -1, dtype=np.int64)
+    for r in range(len(values)):
+        at[values[r]] = r
+    return values, at
+
+
+@njit(cache=True)
+def _dense_from_pairs(r, c, cost, row_limit, col_limit):
+    """`dense_square`'s (R+C)-square matrix from the eligible pairs (r, c ranks, cost) and the R rows' and C
+    columns' limits."""
+    nr, nc = len(row_limit), len(col_limit)
+    big = np.zeros((nr + nc, nr + nc))
+    big[:nr, :] = np.inf
+    big[nr:, :nc] = np.inf
+    for k in range(len(r)):
+        big[r[k], c[k]] = cost[k]
+    for a in range(nr):
+        big[a, nc + a] = row_limit[a] / 2
+    for a in range(nc):
+        big[nr + a, a] = col_limit[a] / 2
+    return big
 
 
 # ---------------------------------------------------------------- scale-NMS pairs, compiled
@@ -840,3 +890,4 @@ def coarse_offsets_kernel(d, cam, C, n, bin_px):
         if votes[c] >= 3 and count[c] >= 3:
             out[c, 0], out[c, 1] = total[c, 0] / count[c], total[c, 1] / count[c]
     return out
+

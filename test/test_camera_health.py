@@ -83,17 +83,37 @@ def test_fit_rotation_solves_the_wahba_problem_with_outliers():
     assert rotation_angle(fit_rotation(u, v, 1e-3, np.eye(3)).T @ R) < 1e-6
 
 
+def _irls_reference(u, v, scale, R, iterations=6):
+    """The IRLS of fit_rotations in numpy, C sets of one size: u, v (C, n, 3), scale (C, n), R (C, 3, 3)."""
+    scale2, vt = scale ** 2, np.swapaxes(v, 1, 2)
+    for _ in range(iterations):
+        r = np.linalg.norm(u @ np.swapaxes(R, 1, 2) - v, axis=2) / scale
+        U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))[:, None, :]) @ u)
+        U[:, :, 2] *= (np.linalg.det(U) * np.linalg.det(Vt))[:, None]
+        R = U @ Vt
+    return R
+
+
 def test_a_batched_fit_recovers_each_rotation_and_equals_the_fit_of_each_set_alone():
+    """Sets of different sizes in one call: each recovers its rotation, equals its fit alone bit for bit and
+    numpy's IRLS to rounding, outliers and a start away from the identity included."""
     rng = np.random.default_rng(12)
+    sizes = [40, 7, 40, 120]
     rotvecs = rng.normal(0.0, 0.03, (4, 3))
-    u = rng.normal(size=(4, 40, 3))
-    u /= np.linalg.norm(u, axis=2, keepdims=True)
-    v = np.einsum("cij,cnj->cni", Rotation.from_rotvec(rotvecs).as_matrix(), u)
-    scale, start = rng.uniform(1e-3, 5e-3, (4, 40)), np.repeat(np.eye(3)[None], 4, axis=0)
+    u = [rng.normal(size=(n, 3)) for n in sizes]
+    u = [x / np.linalg.norm(x, axis=1, keepdims=True) for x in u]
+    v = [x @ Rotation.from_rotvec(r).as_matrix().T for x, r in zip(u, rotvecs)]
+    v[3][:10] = rng.normal(size=(10, 3))
+    v[3] /= np.linalg.norm(v[3], axis=1, keepdims=True)
+    scale = [rng.uniform(1e-3, 5e-3, n) for n in sizes]
+    start = Rotation.from_rotvec(rng.normal(0.0, 0.01, (4, 3))).as_matrix()
     R = fit_rotations(u, v, scale, start)
     for c in range(4):
         assert rotation_angle(R[c].T @ Rotation.from_rotvec(rotvecs[c]).as_matrix()) < 1e-6
         assert np.array_equal(R[c], fit_rotation(u[c], v[c], scale[c], start[c]))
+        want = _irls_reference(u[c][None], v[c][None], scale[c][None], start[c][None])[0]
+        np.testing.assert_allclose(R[c], want, rtol=0, atol=1e-12)
+    assert np.isnan(fit_rotation(u[0], v[0] * np.nan, 1e-3, np.eye(3))).all()
 
 
 def test_cameras_observed_together_decide_as_each_camera_alone():

@@ -34,7 +34,7 @@ import numpy as np
 from .assignment import concat_dets, match_image_boxes
 from .config import HealthSettings
 from .geometry import corners
-from .kernels import coarse_offsets_kernel, offset_votes_kernel
+from .kernels import coarse_offsets_kernel, fit_rotations_kernel, offset_votes_kernel
 from .projection import at_camera_stamps, camera_arrays, project_into
 from .types import CameraView, Detections2D
 
@@ -159,18 +159,13 @@ class CameraHealth:
         return Evidence(enough, judged, s.fit_excluded and st.state == EXCLUDED and judged)
 
     def _fits(self, states: list[CameraHealthState | None]) -> list[np.ndarray | None]:
-        """The fitted rotation of each given camera's pairs from its candidate (None for None), one batched IRLS
-        per pair count."""
-        out: list[np.ndarray | None] = [None] * len(states)
-        for n in {len(st.u) for st in states if st is not None}:
-            idx = [k for k, st in enumerate(states) if st is not None and len(st.u) == n]
-            group = [states[k] for k in idx]
-            R = fit_rotations(np.stack([st.u for st in group]), np.stack([st.v for st in group]),
-                              np.stack([st.noise for st in group]) * self.s.fit_sigma,
-                              np.stack([st.candidate for st in group]))
-            for k, r in zip(idx, R):
-                out[k] = r
-        return out
+        """The fitted rotation of each given camera's pairs from its candidate (None for None), in one call."""
+        given = [st for st in states if st is not None]
+        if not given:
+            return [None] * len(states)
+        R = iter(fit_rotations([st.u for st in given], [st.v for st in given],
+                               [st.noise * self.s.fit_sigma for st in given], np.stack([st.candidate for st in given])))
+        return [None if st is None else next(R) for st in states]
 
     def _update(self, name: str, st: CameraHealthState, ev: Evidence, fit: np.ndarray | None) -> None:
         """Take the fit (None: none was made), judge the applied extrinsic and set the state."""
@@ -273,19 +268,19 @@ def fit_rotation(u: np.ndarray, v: np.ndarray, scale: float | np.ndarray, start:
     """Rotation R minimising sum rho(|R u - v| / scale) (Cauchy rho; rays as unit vectors; `scale` per pair or
     one for all), by IRLS from `start`; each step is the weighted Wahba problem, solved by an SVD."""
     scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (len(u),))
-    return fit_rotations(u[None], v[None], scale[None], start[None], iterations)[0]
+    return fit_rotations([u], [v], [scale], start[None], iterations)[0]
 
 
-def fit_rotations(u: np.ndarray, v: np.ndarray, scale: np.ndarray, start: np.ndarray,
+def fit_rotations(u: Sequence[np.ndarray], v: Sequence[np.ndarray], scale: Sequence[np.ndarray], start: np.ndarray,
                   iterations: int = 6) -> np.ndarray:
-    """`fit_rotation` of C pair sets of one size at once: u, v (C, n, 3), scale (C, n), start (C, 3, 3)."""
-    R, scale2, vt = start, scale ** 2, np.swapaxes(v, 1, 2)
-    for _ in range(iterations):
-        r = _norms(u @ np.swapaxes(R, 1, 2) - v) / scale
-        U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))[:, None, :]) @ u)
-        U[:, :, 2] *= (np.linalg.det(U) * np.linalg.det(Vt))[:, None]       # a rotation, not a reflection
-        R = U @ Vt
-    return R
+    """`fit_rotation` of C pair sets at once: per set u, v (n, 3) and scale (n,); start (C, 3, 3) (compiled:
+    `kernels.fit_rotations_kernel`)."""
+    bounds = np.zeros(len(u) + 1, np.int64)
+    bounds[1:] = np.cumsum([len(x) for x in u])
+    return fit_rotations_kernel(np.concatenate([np.zeros((0, 3))] + list(u)),
+                                np.concatenate([np.zeros((0, 3))] + list(v)),
+                                np.concatenate([np.zeros(0)] + [np.asarray(x, dtype=np.float64) for x in scale]),
+                                bounds, np.ascontiguousarray(start, dtype=np.float64), iterations)
 
 
 class Evidence(NamedTuple):

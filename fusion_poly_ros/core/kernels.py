@@ -359,6 +359,7 @@ def warm_up() -> None:
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
                         np.ones((1, 1, 4)), np.zeros((1, 1), dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0)
     coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
+    fit_rotations_kernel(np.ones((1, 3)), np.ones((1, 3)), np.ones(1), np.array([0, 1]), np.eye(3)[None], 1)
     _warm_motion()
     _warm = True
 
@@ -891,3 +892,37 @@ def coarse_offsets_kernel(d, cam, C, n, bin_px):
             out[c, 0], out[c, 1] = total[c, 0] / count[c], total[c, 1] / count[c]
     return out
 
+
+@njit(cache=True)
+def fit_rotations_kernel(u, v, scale, start, R0, iterations):
+    """`camera_health.fit_rotations`: per pair set c (rows start[c]:start[c + 1] of the rays u, v (P, 3) and
+    their scales (P,)), `iterations` IRLS steps from R0[c] (C, 3, 3), each the weighted Wahba problem (Cauchy
+    weights 1 / (scale^2 (1 + r^2)) of the normalised residual r = |R u - v| / scale) solved by an SVD. A set
+    whose weighted sum is not finite gets NaN. Returns (C, 3, 3)."""
+    C = len(start) - 1
+    out = R0.copy()
+    A = np.empty((3, 3))
+    for c in range(C):
+        R = R0[c].copy()
+        for _ in range(iterations):
+            A[:] = 0.0
+            for i in range(start[c], start[c + 1]):
+                d0 = R[0, 0] * u[i, 0] + R[0, 1] * u[i, 1] + R[0, 2] * u[i, 2] - v[i, 0]
+                d1 = R[1, 0] * u[i, 0] + R[1, 1] * u[i, 1] + R[1, 2] * u[i, 2] - v[i, 1]
+                d2 = R[2, 0] * u[i, 0] + R[2, 1] * u[i, 1] + R[2, 2] * u[i, 2] - v[i, 2]
+                r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale[i]
+                w = 1.0 / (scale[i] * scale[i] * (1.0 + r * r))
+                for a in range(3):
+                    for b in range(3):
+                        A[a, b] += v[i, a] * w * u[i, b]
+            if not np.isfinite(A).all():
+                R[:] = np.nan
+                break
+            U, _, Vt = np.linalg.svd(A)
+            U = np.ascontiguousarray(U)
+            U[:, 2] *= np.linalg.det(U) * np.linalg.det(np.ascontiguousarray(Vt))
+            for a in range(3):
+                for b in range(3):
+                    R[a, b] = U[a, 0] * Vt[0, b] + U[a, 1] * Vt[1, b] + U[a, 2] * Vt[2, b]
+        out[c] = R
+    return out

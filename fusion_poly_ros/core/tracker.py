@@ -193,7 +193,7 @@ class FusionPolyTracker:
         free = np.ones(len(self.tracks), dtype=bool)
         prior = self._prior                                        # unmatched tracks keep it through the stages
         self._lidar_box = np.full((len(self.tracks), 7), np.nan)  # per track: the raw 3D box that updated it
-        births = []
+        births = []                                                # per group: its unmatched detections
         for stage, (d, s2d, cov, limit, kind) in enumerate(groups, start=1):
             rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw.facm)
             self._lidar_box[cols] = raw[stage - 1][rows]
@@ -201,11 +201,11 @@ class FusionPolyTracker:
             free[cols] = False
             unmatched = np.ones(len(d), dtype=bool)
             unmatched[rows] = False
-            births.append((d.subset(unmatched), s2d[unmatched], cov[unmatched], kind))
+            births.append((d.subset(unmatched), s2d[unmatched], cov[unmatched]))
         if sw.facm:
             self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
-        for d, s2d, cov, kind in births:
-            self._birth(d, s2d, cov, kind)
+        dets, s2d, cov = zip(*births)                              # one birth call, the groups in order
+        self._birth(_concat(*dets), np.concatenate(s2d), np.concatenate(cov))
 
     def _refine(self, mix: Detections3D, box2d: np.ndarray, camera: np.ndarray,
                 cameras: tuple[CameraView, ...]) -> Detections3D:
@@ -340,7 +340,7 @@ class FusionPolyTracker:
         tr.miss[rows] = 0
         tr.kind[rows] = kind
 
-    def _birth(self, dets: Detections3D, s2d: np.ndarray, covered: np.ndarray, kind: UpdateKind) -> None:
+    def _birth(self, dets: Detections3D, s2d: np.ndarray, covered: np.ndarray) -> None:
         n = len(dets)
         if not n:
             return
@@ -407,7 +407,9 @@ class FusionPolyTracker:
         return out
 
 
-def _concat(a: Detections3D, b: Detections3D) -> Detections3D:
-    return Detections3D(np.concatenate([a.boxes, b.boxes]), np.concatenate([a.velocity, b.velocity]),
-                        np.concatenate([a.score, b.score]), np.concatenate([a.label, b.label]))
+def _concat(*dets: Detections3D) -> Detections3D:
+    """The detections of `dets` in order (one of them: itself)."""
+    if len(dets) == 1:
+        return dets[0]
+    return Detections3D(*(np.concatenate(f) for f in zip(*((d.boxes, d.velocity, d.score, d.label) for d in dets))))
 

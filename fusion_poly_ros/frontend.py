@@ -18,12 +18,11 @@ from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from fusion_poly_ros.core.kalman import wrap_angle
 from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, Tick
 from fusion_poly_ros.sync import RawTick
-from msg_adapters.transforms import invert
+from msg_adapters.transforms import invert, matrix_to_quat, quat_to_matrix, slerp
 
 # per-message row caps (bounded work per tick): 2x the nuScenes detection challenge's 500 boxes per sample,
 # and 7x the ~40 boxes of a nuScenes-density camera image
@@ -60,7 +59,7 @@ class PoseBuffer:
         if not (np.isfinite(m).all() and np.isfinite(stamp)):
             self.stats["rejected"] += 1
             return False
-        q = _Pending(m[:3, :3].copy())     # converted in one batch when poses are next queried
+        q = _Pending(m[:3, :3].copy())     # converted when a query first reads it
         if self._stamps and stamp < self._stamps[-1] - self.max_age:
             self.clear()
             self.stats["jumps"] += 1
@@ -94,14 +93,13 @@ class PoseBuffer:
         self.stats["extrapolated"] += int(((outside > 0) & ok).sum())
         self.stats["no_pose"] += int((~ok).sum())
         if len(t) == 1:
-            trans, rot = np.repeat(p, len(s), axis=0), Rotation.from_quat(np.repeat(q, len(s), axis=0))
+            trans, quat = np.repeat(p, len(s), axis=0), np.repeat(q, len(s), axis=0)
         else:
             i = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
-            u = ((s - t[i]) / (t[i + 1] - t[i]))[:, None]
-            trans = p[i] + u * (p[i + 1] - p[i])
-            r0 = Rotation.from_quat(q[i])
-            rot = r0 * Rotation.from_rotvec(u * (r0.inv() * Rotation.from_quat(q[i + 1])).as_rotvec())
-        out[:, :3, :3] = rot.as_matrix()
+            u = (s - t[i]) / (t[i + 1] - t[i])
+            trans = p[i] + u[:, None] * (p[i + 1] - p[i])
+            quat = slerp(q[i], q[i + 1], u)
+        out[:, :3, :3] = quat_to_matrix(quat)
         out[:, :3, 3] = trans
         out[:, 3] = [0.0, 0.0, 0.0, 1.0]
         out[~ok] = np.nan
@@ -110,19 +108,20 @@ class PoseBuffer:
     def _window(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Stamps, translations and quaternions of the samples that bracket every query stamp `s` (at least
         the two end samples' segment): the same segments as over all samples, without copying them all."""
-        self._convert_pending()
         n = len(self._stamps)
         lo, hi = 0, n - 1
         if n > 2 and np.isfinite(s).all():
             lo = min(max(bisect.bisect_right(self._stamps, float(s.min())) - 1, 0), n - 2)
             hi = max(min(bisect.bisect_right(self._stamps, float(s.max())), n - 1), lo + 1)
+        self._convert_pending(lo, hi + 1)
         return (np.array(self._stamps[lo:hi + 1]), np.array(self._trans[lo:hi + 1]),
                 np.array(self._quat[lo:hi + 1]))
 
-    def _convert_pending(self) -> None:
-        pending = [i for i, q in enumerate(self._quat) if isinstance(q, _Pending)]
+    def _convert_pending(self, start: int, stop: int) -> None:
+        """Quaternions for the rotations still pending among samples start..stop-1 (only those a query reads)."""
+        pending = [i for i in range(start, stop) if isinstance(self._quat[i], _Pending)]
         if pending:
-            quats = Rotation.from_matrix(np.array([self._quat[i].matrix for i in pending])).as_quat()
+            quats = matrix_to_quat(np.array([self._quat[i].matrix for i in pending]))
             for i, q in zip(pending, quats):
                 self._quat[i] = q
 
@@ -134,7 +133,7 @@ class PoseBuffer:
 
 @dataclass(frozen=True)
 class _Pending:
-    """A pose's rotation matrix whose quaternion is not computed yet (scipy converts a batch as fast as one)."""
+    """A pose's rotation matrix whose quaternion is not computed yet (converted in batches, as queries read it)."""
 
     matrix: np.ndarray
 

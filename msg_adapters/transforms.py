@@ -41,10 +41,52 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w), w >= 0, of a 3x3 rotation matrix."""
-    from scipy.spatial.transform import Rotation
-    q = Rotation.from_matrix(np.asarray(r, dtype=np.float64)).as_quat()
-    return np.where(q[..., 3:4] < 0, -q, q)
+    """(..., 4) unit quaternions (x, y, z, w), w >= 0, of (..., 3, 3) rotation matrices (Shepperd's method:
+    the largest of 4w^2, 4x^2, 4y^2, 4z^2 picks the numerically safe formula)."""
+    r = np.asarray(r, dtype=np.float64)
+    m = r.reshape(-1, 3, 3)
+    m00, m01, m02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
+    m10, m11, m12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
+    m20, m21, m22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
+    trace = m00 + m11 + m22
+    candidates = np.stack([                                   # (n, 4 formulas, 4 components)
+        np.stack([1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12], axis=-1),
+        np.stack([m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20], axis=-1),
+        np.stack([m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01], axis=-1),
+        np.stack([m21 - m12, m02 - m20, m10 - m01, 1 + trace], axis=-1),
+    ], axis=1)
+    pick = np.argmax(np.stack([m00, m11, m22, trace], axis=-1), axis=-1)
+    q = candidates[np.arange(len(m)), pick]
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.where(q[:, 3:4] < 0, -q, q)
+    return q.reshape(r.shape[:-2] + (4,))
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products a * b of broadcastable (..., 4) quaternions (x, y, z, w)."""
+    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(N, 4) unit quaternions a fraction u (N,) of the way from q0 to q1 along the shorter arc (u outside
+    [0, 1] extrapolates at the same angular rate)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    d = quat_multiply(q0 * [-1.0, -1.0, -1.0, 1.0], q1)         # q0^-1 q1 for unit q0
+    d = np.where(d[:, 3:4] < 0, -d, d)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    half_sin = np.linalg.norm(d[:, :3], axis=-1)                 # sin(theta / 2), theta the relative angle
+    half = np.arctan2(half_sin, d[:, 3])
+    u = np.asarray(u, dtype=np.float64).reshape(-1)
+    tiny = half_sin < 1e-12
+    scale = np.where(tiny, u, np.sin(u * half) / np.where(tiny, 1.0, half_sin))
+    step = np.concatenate([d[:, :3] * scale[:, None], np.cos(u * half)[:, None]], axis=-1)
+    q = quat_multiply(q0, step)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def pose_matrix(translation: np.ndarray, quat_xyzw: np.ndarray, what: str) -> np.ndarray:

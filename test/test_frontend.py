@@ -40,6 +40,44 @@ def dets2d(frame, stamp):
     return ma.Decoded2D(Detections2D([[1.0, 2.0, 30.0, 40.0]], [0.8], [CLASS_INDEX["car"]]), stamp, frame)
 
 
+# ------------------------------------------------------------------------------------------- quaternions
+def test_matrix_to_quat_hand_computed_on_every_branch():
+    """Shepperd's four formulas: a small rotation (trace largest) and 180 degrees about x, y and z (one
+    diagonal element largest each); w >= 0; the batch shape is kept."""
+    h = np.sqrt(0.5)
+    cases = [(rotz(np.pi / 2), [0.0, 0.0, h, h]),
+             (np.diag([1.0, -1.0, -1.0]), [1.0, 0.0, 0.0, 0.0]),
+             (np.diag([-1.0, 1.0, -1.0]), [0.0, 1.0, 0.0, 0.0]),
+             (np.diag([-1.0, -1.0, 1.0]), [0.0, 0.0, 1.0, 0.0]),
+             (rotz(-3.0), [0.0, 0.0, -np.sin(1.5), np.cos(1.5)])]
+    for m, q in cases:
+        np.testing.assert_allclose(ma.transforms.matrix_to_quat(m), q, atol=1e-15)
+    batch = np.array([m for m, _ in cases]).reshape(5, 1, 3, 3)
+    assert ma.transforms.matrix_to_quat(batch).shape == (5, 1, 4)
+
+
+def test_matrix_to_quat_round_trips_random_rotations():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(500, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1
+    np.testing.assert_allclose(ma.transforms.matrix_to_quat(ma.transforms.quat_to_matrix(q)), q, atol=1e-13)
+
+
+def test_slerp_hand_computed_shorter_arc_and_extrapolation():
+    """From identity to 90 degrees about z: halfway is 45 degrees, u = 1.5 is 135 degrees; q1 given with the
+    opposite sign is the same rotation and takes the same (shorter) arc; equal ends stay put."""
+    T = ma.transforms
+    q0 = np.array([[0.0, 0.0, 0.0, 1.0]] * 4)
+    q1 = np.array([[0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]] * 4)
+    q1[2] *= -1
+    q1[3] = q0[3]
+    u = np.array([0.5, 1.5, 0.5, 0.7])
+    got = T.quat_to_matrix(T.slerp(q0, q1, u))
+    for m, angle in zip(got, [np.pi / 4, 3 * np.pi / 4, np.pi / 4, 0.0]):
+        np.testing.assert_allclose(m, rotz(angle), atol=1e-15)
+
+
 # ------------------------------------------------------------------------------------------- PoseBuffer
 def test_pose_interpolation_and_extrapolation_hand_computed():
     buf = PoseBuffer(max_extrapolation=0.1)

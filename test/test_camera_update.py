@@ -181,14 +181,19 @@ def test_a_batch_of_rows_in_different_cameras_equals_each_row_alone():
     assert not np.allclose(both.X, X)
 
 
-def test_gate_table_is_the_chi_square_quantile_bit_for_bit():
-    # the table is written without scipy.stats (its import costs the node start ~1.4 s): it must stay chi2.ppf,
-    # the textbook values (3.841 for one bound at 95 %) included
+def test_gate_table_is_the_chi_square_quantile():
+    # written without scipy (scipy.special / scipy.stats cost the node start 0.3 / 1.4 s): it must equal
+    # chi2.ppf to rounding, the textbook value (3.841 for one bound at 95 %) and the closed form of 2 dof included
     from scipy.stats import chi2
-    from fusion_poly_ros.core.camera_update import _gate_table
+    from fusion_poly_ros.core.camera_update import _gate_table, chi2_quantile
     assert _gate_table(0.95)[1] == pytest.approx(3.841458820694124, abs=1e-12)
-    for p in (0.0, 0.5, 0.95, 0.99, 0.9973, 1.0):
-        assert _gate_table(p).tobytes() == np.r_[np.inf, chi2.ppf(p, np.arange(1, 5))].tobytes(), p
+    for p in (0.1, 0.5, 0.95, 0.99, 0.9973, 1 - 1e-12):
+        np.testing.assert_allclose(_gate_table(p)[1:], chi2.ppf(p, np.arange(1, 5)), rtol=1e-13, err_msg=str(p))
+        assert chi2_quantile(p, 2) == pytest.approx(-2 * np.log1p(-p), rel=1e-14)
+    assert _gate_table(0.0).tolist() == [np.inf, 0.0, 0.0, 0.0, 0.0]
+    assert _gate_table(1.0).tolist() == [np.inf] * 5
+    with pytest.raises(ValueError, match="degrees of freedom"):
+        chi2_quantile(0.5, 5)
 
 
 def _numpy_ekf(X, P, H, y, R, count, gate, free):

@@ -16,12 +16,12 @@ are gated out.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy.special import gammaincinv
 
 from . import motion
 from .gaam import clipped_bounds
@@ -85,9 +85,47 @@ class RowViews:
 
 @lru_cache(maxsize=8)
 def _gate_table(probability: float) -> np.ndarray:
-    """Chi-square quantiles for 0..4 measured bounds (0 is never used: such rows are unmeasured), written as
-    scipy.stats' chi2.ppf computes them (2 P^-1(k/2, p)), since importing scipy.stats costs the node ~1.4 s."""
-    return np.r_[np.inf, 2 * gammaincinv(np.arange(1, 5) / 2, probability)]
+    """Chi-square quantiles for 0..4 measured bounds (0 is never used: such rows are unmeasured). Computed from
+    the closed-form CDFs, since scipy.special / scipy.stats cost the node's start 0.3 / 1.4 s."""
+    return np.array([np.inf] + [chi2_quantile(probability, k) for k in range(1, 5)])
+
+
+def chi2_tails(x: float, dof: int) -> tuple[float, float]:
+    """Chi-square CDF and survival function for 1 to 4 degrees of freedom (closed forms with erf and exp;
+    each tail computed directly, so neither loses digits to 1 - the other)."""
+    half = 0.5 * x
+    if dof in (1, 3):
+        root = math.sqrt(half)
+        extra = math.sqrt(4 * half / math.pi) * math.exp(-half) if dof == 3 else 0.0
+        return math.erf(root) - extra, math.erfc(root) + extra
+    if dof in (2, 4):
+        extra = half * math.exp(-half) if dof == 4 else 0.0
+        return -math.expm1(-half) - extra, math.exp(-half) + extra
+    raise ValueError(f"chi2_tails: {dof} degrees of freedom (1 to 4 supported)")
+
+
+def chi2_quantile(p: float, dof: int) -> float:
+    """x with CDF(x) = p, by bisection to the last bit on the smaller tail (0 for p <= 0, inf for p >= 1)."""
+    if p <= 0.0:
+        return 0.0
+    if p >= 1.0:
+        return math.inf
+    upper = p > 0.5
+    target = 1.0 - p if upper else p
+
+    def below(x: float) -> bool:                      # is x below the quantile?
+        cdf, sf = chi2_tails(x, dof)
+        return sf > target if upper else cdf < target
+
+    lo, hi = 0.0, 8.0
+    while below(hi) and hi < 1e4:
+        lo, hi = hi, 2 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if below(mid) else (lo, mid)
+    return hi
 
 
 @dataclass

@@ -16,6 +16,7 @@ from fusion_poly_ros.threads import single_thread_env
 
 single_thread_env()     # one BLAS thread (an explicit setting wins); must run before numpy loads
 
+import gc  # noqa: E402
 import inspect  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402  (imports after the environment set-up above)
@@ -445,6 +446,14 @@ def _qos(reliability: str, durability: str, depth: int) -> Any:
         durability=DurabilityPolicy.TRANSIENT_LOCAL if durability == "transient_local" else DurabilityPolicy.VOLATILE)
 
 
+def freeze_startup_objects() -> None:
+    """Move every object alive after start (modules, compiled kernels, the node: ~125k) out of the garbage
+    collector's reach, so that a full collection during a tick scans only what ticks allocate (a full
+    collection over the start's objects takes 60-170 ms)."""
+    gc.collect()
+    gc.freeze()
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Console script `fusion_poly_node`: spin the node until Ctrl-C or SIGTERM, in two threads (inputs and ticks
     in one, /diagnostics in the other). The signals only set a flag that the spin loop checks: rclpy's own
@@ -458,6 +467,7 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         node = FusionPolyNode()
         executor.add_node(node)
+        freeze_startup_objects()
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=STOP_POLL)
     except (SettingsError, ConfigError) as exc:

@@ -163,3 +163,18 @@ def test_reset_warnings_are_throttled_and_ids_keep_counting(context, monkeypatch
     assert node.pipeline.events["tracker_resets"] == 3 and len(resets) == 1
     assert ids == [0, 0, 1, 1, 2, 2, 3]                     # one track per timeline, a fresh id after each reset
     node.destroy_node()
+
+
+def test_startup_objects_are_frozen_out_of_the_collector():
+    """After start, a full collection only scans objects made later (the start's ~125k are frozen)."""
+    import gc
+    from fusion_poly_ros.node import freeze_startup_objects
+    before = len(gc.get_objects())
+    try:
+        freeze_startup_objects()
+        assert gc.get_freeze_count() >= before // 2
+        kept = [object() for _ in range(10)] + [[i] for i in range(10)]
+        assert len(gc.get_objects()) < before // 10
+        assert any(o is kept[-1] for o in gc.get_objects())      # new objects are still collected normally
+    finally:
+        gc.unfreeze()

@@ -4,7 +4,7 @@ on one pinned core. Prints the CPU the node would need per second of input (deco
 ticks by kind, the pipeline's CPU per tick and the tracker's stages as CPU ms per tick. A rate factor f is sustainable
 only if f times the CPU per second of input stays well below 1 s.
 
-usage: python tools/node_budget.py [--config C] [--seconds S] [--cpu N] [--warmup TICKS]
+usage: python tools/node_budget.py [--config C] [--seconds S] [--cpu N] [--warmup TICKS] [--pose-history S]
 """
 import argparse
 import time
@@ -22,6 +22,9 @@ def _options() -> argparse.Namespace:
     parser.add_argument("--seconds", type=float, default=6.0, help="seconds of stream (default: %(default)s)")
     parser.add_argument("--cpu", type=int, default=1, help="core to pin to (default: %(default)s)")
     parser.add_argument("--warmup", type=int, default=20, help="ticks left out of the figures (default: %(default)s)")
+    parser.add_argument("--pose-history", type=float, default=0.0,
+                        help="seconds of 100 Hz ego poses buffered before the stream, as in a node that has run "
+                             "that long (the pose buffer keeps 60 s; default: %(default)s)")
     return parser.parse_args()
 
 
@@ -53,6 +56,10 @@ def main() -> None:
             pipeline.extrinsics(cam, decode_extrinsics(types.deserialize(m.data, "geometry_msgs/msg/TransformStamped")))
         else:
             pipeline.camera_info(cam, decode_camera_info(types.deserialize(m.data, "sensor_msgs/msg/CameraInfo")))
+    first_pose = next(m for m in stream.messages if m.topic == topics.EGO_POSE)
+    first = decode_odometry(types.deserialize(first_pose.data, ROS_TYPES["odometry"]))
+    for k in range(int(round(opts.pose_history * 100)), 0, -1):
+        pipeline.poses.add(first.stamp - 0.01 * k, first.matrix)
     decode = {"odometry": decode_odometry, "lidar": decode_detections3d, "camera": decode_detections2d}
     feed = {"odometry": lambda d, m: pipeline.odometry(d, m.at), "lidar": lambda d, m: pipeline.lidar(d, m.at),
             "camera": lambda d, m: pipeline.camera(m.source, d, m.at)}

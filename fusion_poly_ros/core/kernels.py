@@ -334,7 +334,8 @@ def warm_up() -> None:
     """Load (or, on a machine's first run, compile) every kernel a tick uses now, on tiny inputs, so that no tick
     pays for it: loading the cached machine code takes a few hundred ms once per process. Not loaded:
     `iou_gradient_kernel` and `clip_bounds_kernel`, which only the numpy references (`gaam._lm_iterations` of
-    analytic problems, `projection.clip_hull_bounds`) call."""
+    analytic problems, `projection.clip_hull_bounds`) call, and `image_cost_kernel` alone, which only image
+    matchings beyond the dense solver's size call (`image_match_kernel` holds its own copy)."""
     global _warm
     if _warm:
         return
@@ -344,20 +345,21 @@ def warm_up() -> None:
     clipped_bounds_kernel(pix, np.ones((1, 3, 3)), size, np.ones(1, dtype=np.bool_), BOX_EDGES)
     gaam_lm_kernel(np.ones((1, 3)), np.ones((1, 3, 3)), pix, size, np.ones((1, 4)), np.ones(1), np.ones((1, 3)), 1,
                    BOX_EDGES)
-    image_cost_kernel(np.ones((1, 4)), np.ones((1, 4)), np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
-                      np.zeros(1, dtype=np.int64))
     project_kernel(np.ones((1, 1, 7)), np.ones((1, 1)), np.zeros((1, 1)), np.eye(3)[None], np.eye(4)[None], size,
                    BOX_EDGES)
     eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
     dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
                  np.ones(1))
     square_lap_kernel(np.zeros((1, 1)))
+    image_match_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64), np.ones(1),
+                       np.ones((1, 4)), np.zeros(1, dtype=np.int64), np.ones(1), np.array([0, 1]), 1, 2)
     near_pairs_kernel(np.ones((1, 7)), np.zeros(1, dtype=np.int64), 1.0)
     image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
                      np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
                         np.ones((1, 1, 4)), np.zeros((1, 1), dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0)
     coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
+    fit_rotations_kernel(np.ones((1, 3)), np.ones((1, 3)), np.ones(1), np.array([0, 1]), np.eye(3)[None], 1)
     _warm_motion()
     _warm = True
 
@@ -486,6 +488,107 @@ def square_lap_kernel(cost):
             if i == start:
                 break
     return col_of, True
+
+
+# ---------------------------------------------------------------- the cameras' image matchings, one call
+
+@njit(cache=True)
+def image_match_kernel(a, valid, label_a, row_limit, b, label_b, col_limit, start, max_pairs, dense_max):
+    """`assignment.match_image_boxes` of C cameras in one call: projected boxes a (C, N, 4), valid (C, N), with
+    labels and limits (N,) shared by the cameras, against their detections concatenated, b (M, 4), label_b and
+    col_limit (M,), camera c's at start[c]:start[c + 1]. Each camera is solved as `assign` solves it (the
+    eligible pairs of `image_cost_kernel`'s cost, the matrix of `dense_square`, the same solver); a camera with
+    more than `max_pairs` eligible pairs, more than `dense_max` eligible rows + columns or no full matching is
+    left to `assign` (`left`, (C,)). Returns matched rows, columns into b and cameras (K,), by camera, then row,
+    and `left`."""
+    C, N, M = a.shape[0], a.shape[1], b.shape[0]
+    rows_out, cols_out = np.empty(M, dtype=np.int64), np.empty(M, dtype=np.int64)
+    cam_out = np.empty(M, dtype=np.int64)
+    left = np.zeros(C, dtype=np.bool_)
+    k = 0
+    for c in range(C):
+        s, e = start[c], start[c + 1]
+        if e == s or N == 0:
+            continue
+        pi, pj, pcost = _eligible_image_pairs(a[c], valid[c], label_a, row_limit, b[s:e], label_b[s:e],
+                                              col_limit[s:e])
+        rows, row_at = _ranks(pi, N)
+        cols, col_at = _ranks(pj, e - s)
+        if len(rows) == 0:
+            continue
+        if len(pi) > max_pairs or len(rows) + len(cols) > dense_max:
+            left[c] = True
+            continue
+        big = _dense_from_pairs(row_at[pi], col_at[pj], pcost, row_limit[rows], col_limit[s:e][cols])
+        col_of, feasible = square_lap_kernel(big)
+        if not feasible:
+            left[c] = True
+            continue
+        for r in range(len(rows)):
+            if col_of[r] < len(cols):
+                rows_out[k], cols_out[k], cam_out[k] = rows[r], s + cols[col_of[r]], c
+                k += 1
+    return rows_out[:k].copy(), cols_out[:k].copy(), cam_out[:k].copy(), left
+
+
+@njit(cache=True)
+def _eligible_image_pairs(a, valid_a, label_a, row_limit, b, label_b, col_limit):
+    """The pairs (i, j) of `eligible_pairs` on `image_cost_kernel`'s cost, in row-major order, with their cost,
+    computed for the same-class pairs only (an invalid row costs 1, IoU 0: eligible only at limits of 1)."""
+    n, m = a.shape[0], b.shape[0]
+    pi, pj, pcost = np.empty(n * m, dtype=np.int64), np.empty(n * m, dtype=np.int64), np.empty(n * m)
+    k = 0
+    for i in range(n):
+        if not valid_a[i] and not row_limit[i] >= 1.0:
+            continue
+        area_a = (a[i, 2] - a[i, 0]) * (a[i, 3] - a[i, 1])
+        for j in range(m):
+            if label_a[i] != label_b[j]:
+                continue
+            iou = 0.0
+            if valid_a[i]:
+                iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
+                ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
+                inter = iw * ih
+                union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
+                iou = inter / union if union > 0 else 0.0
+            cost = 1.0 - iou
+            if cost != cost or cost == np.inf or cost == -np.inf:
+                continue
+            if cost <= _nan_min(row_limit[i], col_limit[j]):
+                pi[k], pj[k], pcost[k] = i, j, cost
+                k += 1
+    return pi[:k], pj[:k], pcost[:k]
+
+
+@njit(cache=True)
+def _ranks(idx, n):
+    """The distinct values of idx (< n) ascending, and each value's rank among them (n,)."""
+    seen = np.zeros(n, dtype=np.bool_)
+    for v in idx:
+        seen[v] = True
+    values = np.flatnonzero(seen)
+    at = np.full(n, -1, dtype=np.int64)
+    for r in range(len(values)):
+        at[values[r]] = r
+    return values, at
+
+
+@njit(cache=True)
+def _dense_from_pairs(r, c, cost, row_limit, col_limit):
+    """`dense_square`'s (R+C)-square matrix from the eligible pairs (r, c ranks, cost) and the R rows' and C
+    columns' limits."""
+    nr, nc = len(row_limit), len(col_limit)
+    big = np.zeros((nr + nc, nr + nc))
+    big[:nr, :] = np.inf
+    big[nr:, :nc] = np.inf
+    for k in range(len(r)):
+        big[r[k], c[k]] = cost[k]
+    for a in range(nr):
+        big[a, nc + a] = row_limit[a] / 2
+    for a in range(nc):
+        big[nr + a, a] = col_limit[a] / 2
+    return big
 
 
 # ---------------------------------------------------------------- scale-NMS pairs, compiled
@@ -787,4 +890,39 @@ def coarse_offsets_kernel(d, cam, C, n, bin_px):
     for c in range(C):
         if votes[c] >= 3 and count[c] >= 3:
             out[c, 0], out[c, 1] = total[c, 0] / count[c], total[c, 1] / count[c]
+    return out
+
+
+@njit(cache=True)
+def fit_rotations_kernel(u, v, scale, start, R0, iterations):
+    """`camera_health.fit_rotations`: per pair set c (rows start[c]:start[c + 1] of the rays u, v (P, 3) and
+    their scales (P,)), `iterations` IRLS steps from R0[c] (C, 3, 3), each the weighted Wahba problem (Cauchy
+    weights 1 / (scale^2 (1 + r^2)) of the normalised residual r = |R u - v| / scale) solved by an SVD. A set
+    whose weighted sum is not finite gets NaN. Returns (C, 3, 3)."""
+    C = len(start) - 1
+    out = R0.copy()
+    A = np.empty((3, 3))
+    for c in range(C):
+        R = R0[c].copy()
+        for _ in range(iterations):
+            A[:] = 0.0
+            for i in range(start[c], start[c + 1]):
+                d0 = R[0, 0] * u[i, 0] + R[0, 1] * u[i, 1] + R[0, 2] * u[i, 2] - v[i, 0]
+                d1 = R[1, 0] * u[i, 0] + R[1, 1] * u[i, 1] + R[1, 2] * u[i, 2] - v[i, 1]
+                d2 = R[2, 0] * u[i, 0] + R[2, 1] * u[i, 1] + R[2, 2] * u[i, 2] - v[i, 2]
+                r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale[i]
+                w = 1.0 / (scale[i] * scale[i] * (1.0 + r * r))
+                for a in range(3):
+                    for b in range(3):
+                        A[a, b] += v[i, a] * w * u[i, b]
+            if not np.isfinite(A).all():
+                R[:] = np.nan
+                break
+            U, _, Vt = np.linalg.svd(A)
+            U = np.ascontiguousarray(U)
+            U[:, 2] *= np.linalg.det(U) * np.linalg.det(np.ascontiguousarray(Vt))
+            for a in range(3):
+                for b in range(3):
+                    R[a, b] = U[a, 0] * Vt[0, b] + U[a, 1] * Vt[1, b] + U[a, 2] * Vt[2, b]
+        out[c] = R
     return out

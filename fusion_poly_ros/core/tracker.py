@@ -376,8 +376,8 @@ class FusionPolyTracker:
         born = tr.kind[report] == UpdateKind.BIRTH
         vel[born] = tr.out_velocity[report[born]]
         score = np.where(born, tr.out_score[report], tr.score[report])
-        return Tracks(tr.id[report].copy(), tr.label[report].copy(), np.maximum(score, 0.0), boxes, vel,
-                      tr.age[report].copy(), tr.hits[report].copy(), tr.kind[report].copy())
+        return Tracks(tr.id[report], tr.label[report], np.maximum(score, 0.0), boxes, vel, tr.age[report],
+                      tr.hits[report], tr.kind[report])                # fancy indexing copies
 
     def _track_output(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Boxes (n, 7) and velocities (n, 2) of tracks `idx`."""

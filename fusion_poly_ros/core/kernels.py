@@ -905,16 +905,27 @@ def fit_rotations_kernel(u, v, scale, start, R0, iterations):
     for c in range(C):
         R = R0[c].copy()
         for _ in range(iterations):
-            A[:] = 0.0
+            a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
             for i in range(start[c], start[c + 1]):
-                d0 = R[0, 0] * u[i, 0] + R[0, 1] * u[i, 1] + R[0, 2] * u[i, 2] - v[i, 0]
-                d1 = R[1, 0] * u[i, 0] + R[1, 1] * u[i, 1] + R[1, 2] * u[i, 2] - v[i, 1]
-                d2 = R[2, 0] * u[i, 0] + R[2, 1] * u[i, 1] + R[2, 2] * u[i, 2] - v[i, 2]
+                u0, u1, u2, v0, v1, v2 = u[i, 0], u[i, 1], u[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                d0 = R[0, 0] * u0 + R[0, 1] * u1 + R[0, 2] * u2 - v0
+                d1 = R[1, 0] * u0 + R[1, 1] * u1 + R[1, 2] * u2 - v1
+                d2 = R[2, 0] * u0 + R[2, 1] * u1 + R[2, 2] * u2 - v2
                 r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale[i]
                 w = 1.0 / (scale[i] * scale[i] * (1.0 + r * r))
-                for a in range(3):
-                    for b in range(3):
-                        A[a, b] += v[i, a] * w * u[i, b]
+                w0, w1, w2 = v0 * w, v1 * w, v2 * w
+                a00 += w0 * u0
+                a01 += w0 * u1
+                a02 += w0 * u2
+                a10 += w1 * u0
+                a11 += w1 * u1
+                a12 += w1 * u2
+                a20 += w2 * u0
+                a21 += w2 * u1
+                a22 += w2 * u2
+            A[0, 0], A[0, 1], A[0, 2] = a00, a01, a02
+            A[1, 0], A[1, 1], A[1, 2] = a10, a11, a12
+            A[2, 0], A[2, 1], A[2, 2] = a20, a21, a22
             if not np.isfinite(A).all():
                 R[:] = np.nan
                 break

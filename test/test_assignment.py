@@ -250,8 +250,8 @@ def test_match_image_boxes_of_all_cameras_equals_each_camera_alone(seed):
     rng = np.random.default_rng(seed)
     box2d, valid, label, dets = _image_case(rng, 6, int(rng.integers(1, 40)), 30)
     limits = np.array([0.5, 0.8, 1.0 if seed % 2 else 0.7])
-    d2, start = concat_dets(dets)
-    got = match_image_boxes(box2d, valid, label, limits[label], d2, start, limits[d2.label])
+    d2 = concat_dets(dets)
+    got = match_image_boxes(box2d, valid, label, limits[label], d2, limits[d2.label])
     want = _per_camera_reference(box2d, valid, label, limits[label], dets, lambda d: limits[d.label])
     assert len(want[0]) > 0
     for g, w in zip(got, want):
@@ -265,19 +265,19 @@ def test_match_image_boxes_leaves_cameras_beyond_the_dense_size_to_assign(monkey
     from fusion_poly_ros.core.assignment import concat_dets, match_image_boxes
     rng = np.random.default_rng(11)
     box2d, valid, label, dets = _image_case(rng, 4, 30, 25)
-    d2, start = concat_dets(dets)
+    d2 = concat_dets(dets)
     limits = np.full(3, 0.9)
     solved, left_to_assign = assignment._with_assign, []
     monkeypatch.setattr(assignment, "_with_assign", lambda *a: left_to_assign.append(a[3]) or solved(*a))
     monkeypatch.setattr(assignment, "DENSE_MAX", 12)
     want = _per_camera_reference(box2d, valid, label, limits[label], dets, lambda d: limits[d.label])
-    got = match_image_boxes(box2d, valid, label, limits[label], d2, start, limits[d2.label])
+    got = match_image_boxes(box2d, valid, label, limits[label], d2, limits[d2.label])
     for g, w in zip(got, want):
         np.testing.assert_array_equal(g, w)
     monkeypatch.setattr(assignment, "MAX_PAIRS", 3)
     stats = Counter()
     want = _per_camera_reference(box2d, valid, label, limits[label], dets, lambda d: limits[d.label])
-    got = match_image_boxes(box2d, valid, label, limits[label], d2, start, limits[d2.label], stats)
+    got = match_image_boxes(box2d, valid, label, limits[label], d2, limits[d2.label], stats)
     for g, w in zip(got, want):
         np.testing.assert_array_equal(g, w)
     assert stats["assign_pairs_over_cap"] > 0
@@ -293,14 +293,14 @@ def test_match_image_boxes_hand_case_and_empty_inputs():
     box2d = np.array([[[0, 0, 10, 10], [0, 0, 10, 8]]] * 2, dtype=float)
     valid = np.array([[True, False], [True, False]])
     dets = [Detections2D.empty(), Detections2D(np.array([[5.0, 0, 15, 10], [0, 0, 10, 8]]), np.ones(2), [0, 0])]
-    d2, start = concat_dets(dets)
-    rows, cols, cam = match_image_boxes(box2d, valid, np.zeros(2, np.int64), np.full(2, 0.7), d2, start,
+    d2 = concat_dets(dets)
+    rows, cols, cam = match_image_boxes(box2d, valid, np.zeros(2, np.int64), np.full(2, 0.7), d2,
                                         np.full(2, 0.7))
     assert (rows.tolist(), cols.tolist(), cam.tolist()) == ([0], [1], [1])
     rows, _, _ = match_image_boxes(np.zeros((2, 0, 4)), np.zeros((2, 0), bool), np.zeros(0, np.int64), np.zeros(0),
-                                   d2, start, np.full(2, 0.7))
+                                   d2, np.full(2, 0.7))
     assert len(rows) == 0
-    d0, s0 = concat_dets([])
+    d0 = concat_dets([])
     rows, _, _ = match_image_boxes(np.zeros((0, 2, 4)), np.zeros((0, 2), bool), np.zeros(2, np.int64),
-                                   np.full(2, 0.7), d0, s0, np.zeros(0))
+                                   np.full(2, 0.7), d0, np.zeros(0))
     assert len(rows) == 0

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -98,20 +99,20 @@ def gated_cost(similarity: np.ndarray, row_label: np.ndarray, col_label: np.ndar
 
 
 def match_image_boxes(box2d: np.ndarray, valid: np.ndarray, row_label: np.ndarray, row_limit: np.ndarray,
-                      dets: Detections2D, start: np.ndarray, col_limit: np.ndarray,
+                      dets: CameraDetections, col_limit: np.ndarray,
                       stats: Counter | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`assign` on cost 1 - IoU2D, class-gated, per camera: the projected boxes (C, N, 4) (invalid ones have IoU
     0; labels and limits (N,) are the same in every camera) against each camera's 2D detections, `dets` of all
-    cameras concatenated, camera c's at start[c]:start[c + 1] (`concat_dets`), col_limit (M,). One compiled call
-    (`kernels.image_match_kernel`); a camera beyond the dense solver's size is solved by `assign` itself.
+    cameras concatenated (`concat_dets`), col_limit (M,). One compiled call (`kernels.image_match_kernel`); a
+    camera beyond the dense solver's size is solved by `assign` itself.
     Returns matched (rows, cols, cameras), cols into the camera's own detections, by camera, then row."""
+    start = dets.start
     shape = (len(start) - 1, len(row_label))
     a = np.ascontiguousarray(box2d, dtype=np.float64).reshape(shape + (4,))
     ok = np.ascontiguousarray(valid, dtype=bool).reshape(shape)
     label = np.ascontiguousarray(row_label, dtype=np.int64)
     row_limit = np.ascontiguousarray(row_limit, dtype=np.float64)
     col_limit = np.ascontiguousarray(col_limit, dtype=np.float64)
-    start = np.ascontiguousarray(start, dtype=np.int64)
     rows, cols, cam, left = image_match_kernel(a, ok, label, row_limit, dets.boxes, dets.label, col_limit, start,
                                                MAX_PAIRS, DENSE_MAX)
     if left.any():
@@ -133,11 +134,20 @@ def _with_assign(rows, cols, cam, left, a, valid, label, row_limit, dets, start,
     return rows[order], cols[order], cam[order]
 
 
-def concat_dets(dets2d: Sequence[Detections2D]) -> tuple[Detections2D, np.ndarray]:
-    """The cameras' detections concatenated, and where each camera's start (C + 1,)."""
+class CameraDetections(NamedTuple):
+    """The 2D detections of C cameras concatenated (M rows), camera c's at start[c]:start[c + 1]."""
+
+    boxes: np.ndarray      # (M, 4)
+    score: np.ndarray      # (M,)
+    label: np.ndarray      # (M,) int64
+    start: np.ndarray      # (C + 1,) int64
+
+
+def concat_dets(dets2d: Sequence[Detections2D]) -> CameraDetections:
+    """The cameras' detections concatenated."""
     start = np.zeros(len(dets2d) + 1, np.int64)
     start[1:] = np.cumsum([len(d) for d in dets2d])
     if not len(dets2d):
-        return Detections2D.empty(), start
-    return Detections2D(np.concatenate([d.boxes for d in dets2d]), np.concatenate([d.score for d in dets2d]),
-                        np.concatenate([d.label for d in dets2d])), start
+        return CameraDetections(np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64), start)
+    return CameraDetections(np.concatenate([d.boxes for d in dets2d]), np.concatenate([d.score for d in dets2d]),
+                            np.concatenate([d.label for d in dets2d]), start)

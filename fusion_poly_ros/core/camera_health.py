@@ -31,12 +31,12 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .assignment import concat_dets, match_image_boxes
+from .assignment import CameraDetections, concat_dets, match_image_boxes
 from .config import HealthSettings
 from .geometry import corners
 from .kernels import coarse_offsets_kernel, fit_rotations_kernel, offset_votes_kernel
 from .projection import at_camera_stamps, camera_arrays, project_into
-from .types import CameraView, Detections2D
+from .types import CameraView
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
 EXCLUDE_PAIRS, EXCLUDE_TRACKS = 5, 2     # evidence enough to judge a given extrinsic (a fit needs min_pairs)
@@ -354,38 +354,36 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     mine = [votes[voter == k] for k in range(len(cameras))]
     offset = coarse_offsets([list(past) + [v] for past, v in zip(past_votes, mine)], s)
     shifted = proj + np.concatenate([offset, offset], axis=1)[:, None, :]
-    d2, start = concat_dets([cam.dets for cam in cameras])
+    d2 = concat_dets([cam.dets for cam in cameras])
     real = dets.keep | dets.cut
-    matches = _match(shifted, valid, labels, d2, start, dets.keep[real], s)
-    out = _matched_pairs(cameras, boxes, d2, start, matches, expected, mine, s)
+    matches = _match(shifted, valid, labels, d2, dets.keep[real], s)
+    out = _matched_pairs(cameras, boxes, d2, matches, expected, mine, s)
     if not s.border_pairs:
         return out
-    edge = _match(shifted, cut, labels, d2, start, dets.cut[real], s)
+    edge = _match(shifted, cut, labels, d2, dets.cut[real], s)
     if not len(edge[0]):
         return out
     return [p._replace(u=np.vstack([p.u, e.u]), v=np.vstack([p.v, e.v]), noise=np.r_[p.noise, e.noise],
                        rows=np.r_[p.rows, e.rows])
-            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, d2, start, edge, s))]
+            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, d2, edge, s))]
 
 
-def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: Detections2D, start: np.ndarray,
-           usable: np.ndarray, s: HealthSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: CameraDetections, usable: np.ndarray,
+           s: HealthSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rows, cols, cameras) of the cameras' valid projections (C, N, 4) matched to their `usable` detections
-    (the cameras' `d2` concatenated, `start` (C + 1,)) by 2D IoU of at least `match_iou`."""
+    (of the cameras' detections `d2`) by 2D IoU of at least `match_iou`."""
     limit = 1.0 - s.match_iou
-    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), d2, start,
-                             np.where(usable, limit, -1.0))
+    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), d2, np.where(usable, limit, -1.0))
 
 
-def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray, d2: Detections2D,
-                start: np.ndarray, matches: tuple[np.ndarray, np.ndarray, np.ndarray], s: HealthSettings
-                ) -> list[Pairs]:
+def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray, d2: CameraDetections,
+                matches: tuple[np.ndarray, np.ndarray, np.ndarray], s: HealthSettings) -> list[Pairs]:
     """Pairs of projections (C, N, 4, with the candidate corrections) and detections cut by the image border,
     through the bounds the border cuts in neither (`edge_points`): a small rotation moves those as it moves a
     centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse."""
     K, _, size = camera_arrays(cameras)
     rows, cols, cam = matches
-    b = d2.boxes[start[cam] + cols]
+    b = d2.boxes[d2.start[cam] + cols]
     pa, pb, ok = edge_points(proj[cam, rows], b, size[cam])
     Kinv = np.linalg.inv(K)[cam]
     u = np.einsum("nj,nji->ni", _rays_rows(pa, Kinv), candidates[cam])                # ray @ C: C^T ray
@@ -410,14 +408,14 @@ def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 
     return point(a), point(b), ~(low & high).any(axis=1)
 
 
-def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: Detections2D, start: np.ndarray,
+def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: CameraDetections,
                    matches: tuple[np.ndarray, np.ndarray, np.ndarray], expected: np.ndarray, votes: list[np.ndarray],
                    s: HealthSettings) -> list[Pairs]:
     """The Pairs of every camera's matches (rows, cols, cameras; the cameras' detections `d2` concatenated):
     rays through the centres of the box's stated projection and of the detection, and the pair's noise; pairs
     with a corner behind the camera are left out."""
     rows, cols, cam = matches
-    b = d2.boxes[start[cam] + cols]
+    b = d2.boxes[d2.start[cam] + cols]
     K, T, _ = camera_arrays(cameras)
     centre, ok = _stated_centres(boxes[cam, rows], T[cam], K[cam])
     det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2

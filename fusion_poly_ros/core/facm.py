@@ -79,7 +79,7 @@ def match_projected(projected: tuple[np.ndarray, np.ndarray], track_label: np.nd
                     stats: Counter | None = None) -> CameraMatches:
     """`match_2d` of tracks already projected (`project_tracks`) into the cameras of `dets2d`."""
     box2d, valid = projected
-    dets, start = concat_dets(dets2d)
-    rows, cols, cam = match_image_boxes(box2d, valid, track_label, limit[track_label], dets, start,
-                                        limit[dets.label], stats)
-    return CameraMatches(rows, cam, cols, dets.score[start[cam] + cols])
+    dets = concat_dets(dets2d)
+    rows, cols, cam = match_image_boxes(box2d, valid, track_label, limit[track_label], dets, limit[dets.label],
+                                        stats)
+    return CameraMatches(rows, cam, cols, dets.score[dets.start[cam] + cols])

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import concat_dets, match_image_boxes
+from .assignment import CameraDetections, concat_dets, match_image_boxes
 from .config import ClassParams
 from .coverage import covered_from_valid
 from .geometry import agiou_bev_pairs, iou_bev_pairs
@@ -78,12 +78,13 @@ def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParam
          integer_projection: bool, stats: Counter | None = None) -> FusedDetections:
     """Per camera, match projected 3D boxes to 2D boxes by IoU (per-class cost limits); group the results."""
     box2d, valid = project_into(dets.boxes, cameras, integer_projection)     # (C, N, 4), (C, N)
-    d2, start = concat_dets([cam.dets for cam in cameras])
-    rows, cols, cam = match_image_boxes(box2d, valid, dets.label, params.fusion_thre[dets.label], d2, start,
+    d2 = concat_dets([cam.dets for cam in cameras])
+    start = d2.start
+    rows, cols, cam = match_image_boxes(box2d, valid, dets.label, params.fusion_thre[dets.label], d2,
                                         params.fusion_thre[d2.label], stats)
     order = np.lexsort((rows, dets.label[rows], cam))   # per camera: class order, then 3D index, as the reference
     pairs = np.stack([rows[order], cam[order], (start[cam] + cols)[order]], axis=1)
-    matched = np.zeros(len(d2), dtype=bool)
+    matched = np.zeros(len(d2.label), dtype=bool)
     matched[pairs[:, 2]] = True
     pure2d = tuple(cam.dets.subset(~matched[start[c]:start[c + 1]]) if len(dets) else cam.dets
                    for c, cam in enumerate(cameras))
@@ -94,7 +95,7 @@ def fuse(dets: Detections3D, cameras: tuple[CameraView, ...], params: ClassParam
     return out
 
 
-def _group(dets: Detections3D, d2: Detections2D, pairs: np.ndarray, pure2d: tuple[Detections2D, ...]
+def _group(dets: Detections3D, d2: CameraDetections, pairs: np.ndarray, pure2d: tuple[Detections2D, ...]
            ) -> FusedDetections:
     """Mix rows keep every partner (pairs of (3D row, camera, row of the cameras' concatenated 2D detections
     `d2`)): max 2D score, and the largest-area partner for GAAM."""

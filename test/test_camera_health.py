@@ -377,3 +377,47 @@ def test_a_camera_is_verified_once_its_pairs_back_its_extrinsic():
         verified.append((_run(health, [tick])[0], health.verified("CAM_FRONT")))
     assert verified == [(OK, False), (EXCLUDED, False), (CORRECTING, True)]
     assert CameraHealth(replace(SETTINGS, enabled=False)).verified("CAM_FRONT")
+
+
+def _matched_rays_reference(b, det, cam, K, T):
+    """The numpy expressions the compiled pair rays replace: the centre of each box's unclipped projection with
+    the stated extrinsic, the detection's centre, both as unit rays; the all-corners-in-front check."""
+    from fusion_poly_ros.core.geometry import corners
+    R, t = T[cam, :3, :3], T[cam, :3, 3]
+    pc = corners(b) @ np.swapaxes(R, 1, 2) + t[:, None, :]
+    pix = pc @ np.swapaxes(K[cam], 1, 2)
+    uv = pix[..., :2] / np.maximum(pix[..., 2:], 1e-6)
+    centre = (uv.min(axis=1) + uv.max(axis=1)) / 2
+    det_centre = np.stack([det[:, 0] + det[:, 2], det[:, 1] + det[:, 3]], axis=1) / 2
+    Kinv = np.linalg.inv(K)[cam]
+
+    def rays(p):
+        r = np.einsum("nij,nj->ni", Kinv, np.column_stack([p, np.ones(len(p))]))
+        return r / np.linalg.norm(r, axis=1, keepdims=True)
+
+    return rays(centre), rays(det_centre), (pc[..., 2] > 0.1).all(axis=1)
+
+
+def test_matched_rays_kernel_equals_the_numpy_expressions_on_the_rig():
+    """Boxes around the rig's cameras (some partly behind a camera): the compiled rays equal numpy's to 1e-12,
+    the in-front flags exactly; noise is (px + rel sqrt(area)) / fx, by hand for a 40 x 10 px box."""
+    from fusion_poly_ros.core.kernels import matched_rays_kernel
+    rig = load_rig()
+    K = np.array([c["K"] for c in rig], dtype=float)
+    T = np.array([np.linalg.inv(c["cam2ego"]) for c in rig])       # ego at the world origin
+    rng = np.random.default_rng(5)
+    M = 200
+    b = np.column_stack([rng.uniform(-40, 40, (M, 2)), rng.uniform(-1, 1, M), rng.uniform(0.5, 3, (M, 3)),
+                         rng.uniform(-np.pi, np.pi, M)])
+    det = np.column_stack([rng.uniform(0, 1500, (M, 2)), np.zeros((M, 2))])
+    det[:, 2:] = det[:, :2] + rng.uniform(5, 200, (M, 2))
+    det[0] = [100, 100, 140, 110]
+    cam = rng.integers(0, len(rig), M)
+    u, v, noise, ok = matched_rays_kernel(b, np.cos(b[:, 6]), np.sin(b[:, 6]), det, cam, K, T, np.linalg.inv(K),
+                                          2.0, 0.05)
+    want_u, want_v, want_ok = _matched_rays_reference(b, det, cam, K, T)
+    assert 0 < ok.sum() < M
+    np.testing.assert_array_equal(ok, want_ok)
+    np.testing.assert_allclose(u, want_u, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(v, want_v, rtol=0, atol=1e-12)
+    assert noise[0] == pytest.approx((2.0 + 0.05 * 20.0) / K[cam[0], 0, 0], rel=1e-15)

@@ -33,8 +33,7 @@ import numpy as np
 
 from .assignment import CameraDetections, concat_dets, match_image_boxes
 from .config import HealthSettings
-from .geometry import corners
-from .kernels import coarse_offsets_kernel, fit_rotations_kernel, offset_votes_kernel
+from .kernels import coarse_offsets_kernel, fit_rotations_kernel, matched_rays_kernel, offset_votes_kernel
 from .projection import at_camera_stamps, camera_arrays, project_into
 from .types import CameraView
 
@@ -415,21 +414,18 @@ def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: CameraD
     rays through the centres of the box's stated projection and of the detection, and the pair's noise; pairs
     with a corner behind the camera are left out."""
     rows, cols, cam = matches
-    b = d2.boxes[d2.start[cam] + cols]
     K, T, _ = camera_arrays(cameras)
-    centre, ok = _stated_centres(boxes[cam, rows], T[cam], K[cam])
-    det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2
-    extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
-    noise = (s.noise_px + s.noise_rel * extent) / K[cam, 0, 0]
-    Kinv = np.linalg.inv(K)
+    b = boxes[cam, rows]
+    u, v, noise, ok = matched_rays_kernel(b, np.cos(b[:, 6]), np.sin(b[:, 6]), d2.boxes[d2.start[cam] + cols], cam,
+                                          K, T, np.linalg.inv(K), float(s.noise_px), float(s.noise_rel))
     out = []
     for k in range(len(cameras)):
-        sel = (cam == k) & ok
-        if not (cam == k).any():
+        mine = cam == k
+        if not mine.any():
             out.append(Pairs.empty(int(expected[k]), votes[k]))
             continue
-        out.append(Pairs(_rays(centre[sel], Kinv[k]), _rays(det_centre[sel], Kinv[k]), noise[sel], rows[sel],
-                         int(expected[k]), int(sel.sum()), votes[k]))
+        sel = mine & ok
+        out.append(Pairs(u[sel], v[sel], noise[sel], rows[sel], int(expected[k]), int(sel.sum()), votes[k]))
     return out
 
 
@@ -456,22 +452,8 @@ def _touches_border(boxes: np.ndarray, size: np.ndarray, margin: float = 2.0) ->
     return ((boxes[..., :2] <= margin) | (boxes[..., 2:] >= size - margin)).any(axis=-1)
 
 
-def _stated_centres(boxes: np.ndarray, world_to_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres (M, 2) of the unclipped projections of boxes (M, 7), each into its camera (world_to_cam
-    (M, 4, 4), K (M, 3, 3)) with the stated extrinsic; ok where every corner is in front."""
-    pc = corners(boxes) @ np.swapaxes(world_to_cam[:, :3, :3], 1, 2) + world_to_cam[:, None, :3, 3]   # (M, 8, 3)
-    ok = (pc[..., 2] > 0.1).all(axis=1)
-    pix = pc @ np.swapaxes(K, 1, 2)
-    uv = pix[..., :2] / np.maximum(pix[..., 2:], 1e-6)
-    return (uv.min(axis=1) + uv.max(axis=1)) / 2, ok
-
-
 def _rays_rows(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
     """Unit rays (M, 3) through pixels (M, 2), each with its own inverse intrinsics Kinv (M, 3, 3)."""
     r = np.einsum("nij,nj->ni", Kinv, np.column_stack([pixels, np.ones(len(pixels))]))
     return r / _norms(r)[:, None]
 
-
-def _rays(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
-    r = np.column_stack([pixels, np.ones(len(pixels))]) @ Kinv.T
-    return r / _norms(r)[:, None]

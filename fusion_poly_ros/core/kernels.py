@@ -360,6 +360,8 @@ def warm_up() -> None:
                         np.ones((1, 1, 4)), np.zeros((1, 1), dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0)
     coarse_offsets_kernel(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, 1, 1.0)
     fit_rotations_kernel(np.ones((1, 3)), np.ones((1, 3)), np.ones(1), np.array([0, 1]), np.eye(3)[None], 1)
+    matched_rays_kernel(np.ones((1, 7)), np.ones(1), np.zeros(1), np.ones((1, 4)), np.zeros(1, dtype=np.int64),
+                        np.eye(3)[None], np.eye(4)[None], np.eye(3)[None], 1.0, 0.1)
     _warm_motion()
     _warm = True
 
@@ -937,3 +939,47 @@ def fit_rotations_kernel(u, v, scale, start, R0, iterations):
                     R[a, b] = U[a, 0] * Vt[0, b] + U[a, 1] * Vt[1, b] + U[a, 2] * Vt[2, b]
         out[c] = R
     return out
+
+
+@njit(cache=True)
+def matched_rays_kernel(b, cos, sin, det, cam, K, T, Kinv, noise_px, noise_rel):
+    """`camera_health._matched_pairs`' rays of M (box, detection) pairs: boxes b (M, 7) with their yaws' cosines
+    and sines (M,), detections det (M, 4), camera cam (M,) of K, world -> camera T and K's inverse Kinv (C, ...).
+    u: the unit ray through the centre of the box's unclipped projection (its corners as geometry.corners, depth
+    floored at 1e-6); v: through the detection's centre; noise (noise_px + noise_rel sqrt(area)) / fx; ok where
+    every corner is 0.1 m in front. Products written out: numpy's to rounding. Returns u, v (M, 3), noise, ok."""
+    M = b.shape[0]
+    u, v, noise = np.empty((M, 3)), np.empty((M, 3)), np.empty(M)
+    ok = np.ones(M, dtype=np.bool_)
+    low, high = np.empty(2), np.empty(2)
+    for m in range(M):
+        c = cam[m]
+        low[:], high[:] = np.inf, -np.inf
+        for p in range(8):
+            lx = _CORNER_SIGNS[p, 0] * (b[m, 4] * 0.5)
+            ly = _CORNER_SIGNS[p, 1] * (b[m, 3] * 0.5)
+            wx = cos[m] * lx - sin[m] * ly + b[m, 0]
+            wy = sin[m] * lx + cos[m] * ly + b[m, 1]
+            wz = _CORNER_SIGNS[p, 2] * (b[m, 5] * 0.5) + b[m, 2]
+            x = T[c, 0, 0] * wx + T[c, 0, 1] * wy + T[c, 0, 2] * wz + T[c, 0, 3]
+            y = T[c, 1, 0] * wx + T[c, 1, 1] * wy + T[c, 1, 2] * wz + T[c, 1, 3]
+            z = T[c, 2, 0] * wx + T[c, 2, 1] * wy + T[c, 2, 2] * wz + T[c, 2, 3]
+            ok[m] &= z > 0.1
+            depth = _nan_max(K[c, 2, 0] * x + K[c, 2, 1] * y + K[c, 2, 2] * z, 1e-6)
+            for i in range(2):
+                q = (K[c, i, 0] * x + K[c, i, 1] * y + K[c, i, 2] * z) / depth
+                low[i], high[i] = _nan_min(low[i], q), _nan_max(high[i], q)
+        _unit_ray(Kinv[c], (low[0] + high[0]) / 2, (low[1] + high[1]) / 2, u[m])
+        _unit_ray(Kinv[c], (det[m, 0] + det[m, 2]) / 2, (det[m, 1] + det[m, 3]) / 2, v[m])
+        noise[m] = (noise_px + noise_rel * np.sqrt((det[m, 2] - det[m, 0]) * (det[m, 3] - det[m, 1]))) / K[c, 0, 0]
+    return u, v, noise, ok
+
+
+@njit(cache=True)
+def _unit_ray(Kinv, px, py, out) -> None:
+    """out = Kinv [px, py, 1], normalised."""
+    for i in range(3):
+        out[i] = Kinv[i, 0] * px + Kinv[i, 1] * py + Kinv[i, 2]
+    norm = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+    for i in range(3):
+        out[i] /= norm

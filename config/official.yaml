@@ -103,6 +103,8 @@ classes:
                                  # *_uncovered keys: LiDAR-only search on 2 seeds (docs/robustness.md)
     sigma_sync_uncovered: 0.8   # score decay at sync ticks of uncovered tracks (none at async ticks)
     theta_del_uncovered: 0.08   # theta_del of uncovered tracks
+    score_scale_uncovered: 1.0  # the reported score of a track no tick camera covers, times this (not its
+                                 # lifecycle): under sigma_sync_uncovered its score outranks 2D-confirmed ones
   bus:
     motion_model: CTRV
     sf_thre_3d: 0.25
@@ -127,6 +129,7 @@ classes:
     sf_thre_3d_uncovered: 0.0
     sigma_sync_uncovered: 0.8
     theta_del_uncovered: 0.04
+    score_scale_uncovered: 1.0
   car:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -151,6 +154,7 @@ classes:
     sf_thre_3d_uncovered: 0.0
     sigma_sync_uncovered: 0.5
     theta_del_uncovered: 0.04
+    score_scale_uncovered: 1.0
   motorcycle:
     motion_model: BICYCLE
     sf_thre_3d: 0.3
@@ -175,6 +179,7 @@ classes:
     sf_thre_3d_uncovered: 0.0
     sigma_sync_uncovered: 0.5
     theta_del_uncovered: 0.04
+    score_scale_uncovered: 1.0
   pedestrian:
     motion_model: CTRV
     sf_thre_3d: 0.2
@@ -199,6 +204,7 @@ classes:
     sf_thre_3d_uncovered: 0.05
     sigma_sync_uncovered: 0.8
     theta_del_uncovered: 0.04
+    score_scale_uncovered: 1.0
   trailer:
     motion_model: CV
     sf_thre_3d: 0.0
@@ -223,6 +229,7 @@ classes:
     sf_thre_3d_uncovered: 0.0
     sigma_sync_uncovered: 0.8
     theta_del_uncovered: 0.08
+    score_scale_uncovered: 1.0
   truck:
     motion_model: CTRV
     sf_thre_3d: 0.3
@@ -247,3 +254,4 @@ classes:
     sf_thre_3d_uncovered: 0.15
     sigma_sync_uncovered: 0.1
     theta_del_uncovered: 0.04
+    score_scale_uncovered: 1.0

@@ -60,10 +60,32 @@ def test_a_low_scoring_bicycle_survives_only_where_no_camera_could_confirm_it():
     assert len(FusionPolyTracker(_on()).step(seen_not_found)) == 0     # evidence against it
     dead_back = Tick(0.0, True, seen_not_found.dets3d,
                      tuple(c for c in seen_not_found.cameras if c.name != "CAM_BACK"))
-    out = FusionPolyTracker(_on()).step(dead_back)
-    assert len(out) == 1 and out.score[0] == pytest.approx(0.5)                  # LiDAR-only: its own s3D
+    trk = FusionPolyTracker(_on())
+    out = trk.step(dead_back)
+    assert trk.tracks.score[0] == pytest.approx(0.5)                             # LiDAR-only: its own s3D
+    assert len(out) == 1 and out.score[0] == pytest.approx(0.5 * p.score_scale_uncovered[BIKE])
     official = FusionPolyTracker(default_config().with_switches(coverage=False))
     assert len(official.step(dead_back)) == 0
+
+
+def test_an_uncovered_bicycle_is_reported_below_a_confirmed_one_of_the_same_3d_score():
+    """Two bicycles with s3D 0.5 at every sync tick: one behind the ego, where CAM_BACK is dead (LiDAR-only,
+    slow decay), one ahead and confirmed by CAM_FRONT's 2D box (score 0.9). The lifecycle scores the LiDAR-only
+    one higher after two keyframes; its reported score is scaled by score_scale_uncovered (0.5), which ranks it
+    below the confirmed one."""
+    p = default_config().classes
+    bikes = np.array([_box(-15.0, 0.0, BIKE), _box(15.0, 0.0, BIKE)])
+    trk = FusionPolyTracker(_on())
+    for t in (0.0, 0.5, 1.0):
+        tick = sync_tick(t, bikes, [BIKE, BIKE], scores=[0.5, 0.5])
+        out = trk.step(Tick(t, True, tick.dets3d, tuple(c for c in tick.cameras if c.name != "CAM_BACK")))
+    order = np.argsort(trk.tracks.X[:, 0])                                      # behind, ahead
+    assert trk.tracks.covered[order].tolist() == [False, True]
+    behind, ahead = trk.tracks.score[order]
+    assert behind > ahead                                                       # lifecycle scores
+    reported = out.score[np.argsort(out.boxes[:, 0])]
+    assert reported.tolist() == pytest.approx([p.score_scale_uncovered[BIKE] * behind, ahead])
+    assert reported[0] < reported[1]
 
 
 def test_uncovered_tracks_do_not_decay_at_async_ticks_and_update_without_the_2d_term():

@@ -196,6 +196,7 @@ class ClassParams:
     sf_thre_3d_uncovered: np.ndarray = _number(0, 1)      # where no delivering camera covers the box
     sigma_sync_uncovered: np.ndarray = _number(0, 1)
     theta_del_uncovered: np.ndarray = _number(0, 1)
+    score_scale_uncovered: np.ndarray = _number(0, 1)     # reported score of an uncovered track, relative
 
 
 # keys that moved: old 'section.key' -> new 'section.key' (the old one is refused with the new name)

@@ -40,6 +40,7 @@ class Lifecycle:
         self.score_decay = p.score_decay
         self.sigma_uncovered = {True: p.sigma_sync_uncovered, False: np.ones(len(p.sigma_sync))}
         self.theta_del_uncovered = p.theta_del_uncovered
+        self.score_scale_uncovered = p.score_scale_uncovered
 
     def birth_score(self, s3d: np.ndarray, s2d: np.ndarray, label: np.ndarray,
                     covered: np.ndarray | None = None) -> np.ndarray:
@@ -82,6 +83,11 @@ class Lifecycle:
         if sync:
             return noisy_or(s_pred, (1.0 - self.alpha[label]) * s2d)
         return noisy_or(s_pred, 1.0 - (1.0 - self.beta[label] * s2d) ** e)
+
+    def reported(self, score: np.ndarray, label: np.ndarray, covered: np.ndarray) -> np.ndarray:
+        """The scores to report: `score_scale_uncovered` times the score where no tick camera covers the track, so
+        that a LiDAR-only track (slow decay, no 2D term) does not outrank a 2D-confirmed one of equal evidence."""
+        return np.where(covered, score, self.score_scale_uncovered[label] * score)
 
     def dead(self, score_sum: np.ndarray, n_records: np.ndarray, miss: np.ndarray, hits: np.ndarray,
              label: np.ndarray, covered: np.ndarray | None = None) -> np.ndarray:

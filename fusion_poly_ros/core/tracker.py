@@ -376,6 +376,7 @@ class FusionPolyTracker:
         born = tr.kind[report] == UpdateKind.BIRTH
         vel[born] = tr.out_velocity[report[born]]
         score = np.where(born, tr.out_score[report], tr.score[report])
+        score = self.life.reported(score, tr.label[report], tr.covered[report])
         return Tracks(tr.id[report].copy(), tr.label[report].copy(), np.maximum(score, 0.0), boxes, vel,
                       tr.age[report].copy(), tr.hits[report].copy(), tr.kind[report].copy())
 

@@ -103,7 +103,7 @@ classes:
                                  # *_uncovered keys: LiDAR-only search on 2 seeds (docs/robustness.md)
     sigma_sync_uncovered: 0.8   # score decay at sync ticks of uncovered tracks (none at async ticks)
     theta_del_uncovered: 0.08   # theta_del of uncovered tracks
-    score_scale_uncovered: 1.0  # the reported score of a track no tick camera covers, times this (not its
+    score_scale_uncovered: 0.5  # the reported score of a track no tick camera covers, times this (not its
                                  # lifecycle): under sigma_sync_uncovered its score outranks 2D-confirmed ones
   bus:
     motion_model: CTRV

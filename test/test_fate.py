@@ -209,3 +209,11 @@ def test_baseline_count_based_deletion():
     for k in range(1, max_age + 1):
         trk.step(Tick(0.5 + 0.5 * k, True))
         assert len(trk.tracks) == (1 if k < max_age else 0), k
+
+
+def test_reported_scores_scale_only_uncovered_tracks_by_their_class_factor():
+    life = Lifecycle(default_config())
+    bike, p = CLASS_INDEX["bicycle"], default_config().classes
+    assert (p.score_scale_uncovered[bike], p.score_scale_uncovered[CAR]) == (0.5, 1.0)
+    got = life.reported(np.array([0.8, 0.8, 0.6]), np.array([bike, CAR, bike]), np.array([False, False, True]))
+    assert got.tolist() == pytest.approx([0.4, 0.8, 0.6])

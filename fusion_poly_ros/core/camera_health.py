@@ -31,12 +31,12 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .assignment import match_image_boxes
+from .assignment import concat_dets, match_image_boxes
 from .config import HealthSettings
 from .geometry import corners
-from .kernels import coarse_offsets_kernel, offset_votes_kernel
+from .kernels import coarse_offsets_kernel, fit_rotations_kernel, offset_votes_kernel
 from .projection import at_camera_stamps, camera_arrays, project_into
-from .types import CameraView
+from .types import CameraView, Detections2D
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
 EXCLUDE_PAIRS, EXCLUDE_TRACKS = 5, 2     # evidence enough to judge a given extrinsic (a fit needs min_pairs)
@@ -159,18 +159,13 @@ class CameraHealth:
         return Evidence(enough, judged, s.fit_excluded and st.state == EXCLUDED and judged)
 
     def _fits(self, states: list[CameraHealthState | None]) -> list[np.ndarray | None]:
-        """The fitted rotation of each given camera's pairs from its candidate (None for None), one batched IRLS
-        per pair count."""
-        out: list[np.ndarray | None] = [None] * len(states)
-        for n in {len(st.u) for st in states if st is not None}:
-            idx = [k for k, st in enumerate(states) if st is not None and len(st.u) == n]
-            group = [states[k] for k in idx]
-            R = fit_rotations(np.stack([st.u for st in group]), np.stack([st.v for st in group]),
-                              np.stack([st.noise for st in group]) * self.s.fit_sigma,
-                              np.stack([st.candidate for st in group]))
-            for k, r in zip(idx, R):
-                out[k] = r
-        return out
+        """The fitted rotation of each given camera's pairs from its candidate (None for None), in one call."""
+        given = [st for st in states if st is not None]
+        if not given:
+            return [None] * len(states)
+        R = iter(fit_rotations([st.u for st in given], [st.v for st in given],
+                               [st.noise * self.s.fit_sigma for st in given], np.stack([st.candidate for st in given])))
+        return [None if st is None else next(R) for st in states]
 
     def _update(self, name: str, st: CameraHealthState, ev: Evidence, fit: np.ndarray | None) -> None:
         """Take the fit (None: none was made), judge the applied extrinsic and set the state."""
@@ -273,19 +268,19 @@ def fit_rotation(u: np.ndarray, v: np.ndarray, scale: float | np.ndarray, start:
     """Rotation R minimising sum rho(|R u - v| / scale) (Cauchy rho; rays as unit vectors; `scale` per pair or
     one for all), by IRLS from `start`; each step is the weighted Wahba problem, solved by an SVD."""
     scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (len(u),))
-    return fit_rotations(u[None], v[None], scale[None], start[None], iterations)[0]
+    return fit_rotations([u], [v], [scale], start[None], iterations)[0]
 
 
-def fit_rotations(u: np.ndarray, v: np.ndarray, scale: np.ndarray, start: np.ndarray,
+def fit_rotations(u: Sequence[np.ndarray], v: Sequence[np.ndarray], scale: Sequence[np.ndarray], start: np.ndarray,
                   iterations: int = 6) -> np.ndarray:
-    """`fit_rotation` of C pair sets of one size at once: u, v (C, n, 3), scale (C, n), start (C, 3, 3)."""
-    R, scale2, vt = start, scale ** 2, np.swapaxes(v, 1, 2)
-    for _ in range(iterations):
-        r = _norms(u @ np.swapaxes(R, 1, 2) - v) / scale
-        U, _, Vt = np.linalg.svd((vt * (1.0 / (scale2 * (1.0 + r ** 2)))[:, None, :]) @ u)
-        U[:, :, 2] *= (np.linalg.det(U) * np.linalg.det(Vt))[:, None]       # a rotation, not a reflection
-        R = U @ Vt
-    return R
+    """`fit_rotation` of C pair sets at once: per set u, v (n, 3) and scale (n,); start (C, 3, 3) (compiled:
+    `kernels.fit_rotations_kernel`)."""
+    bounds = np.zeros(len(u) + 1, np.int64)
+    bounds[1:] = np.cumsum([len(x) for x in u])
+    return fit_rotations_kernel(np.concatenate([np.zeros((0, 3))] + list(u)),
+                                np.concatenate([np.zeros((0, 3))] + list(v)),
+                                np.concatenate([np.zeros(0)] + [np.asarray(x, dtype=np.float64) for x in scale]),
+                                bounds, np.ascontiguousarray(start, dtype=np.float64), iterations)
 
 
 class Evidence(NamedTuple):
@@ -359,40 +354,38 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     mine = [votes[voter == k] for k in range(len(cameras))]
     offset = coarse_offsets([list(past) + [v] for past, v in zip(past_votes, mine)], s)
     shifted = proj + np.concatenate([offset, offset], axis=1)[:, None, :]
-    matches = [_match(shifted[k], valid[k], labels, cam, dets.keep[k], s) for k, cam in enumerate(cameras)]
-    out = _matched_pairs(cameras, boxes, matches, expected, mine, s)
+    d2, start = concat_dets([cam.dets for cam in cameras])
+    real = dets.keep | dets.cut
+    matches = _match(shifted, valid, labels, d2, start, dets.keep[real], s)
+    out = _matched_pairs(cameras, boxes, d2, start, matches, expected, mine, s)
     if not s.border_pairs:
         return out
-    none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-    edge = [_match(shifted[k], cut[k], labels, cam, dets.cut[k], s) if cut[k].any() and dets.cut[k].any()
-            else none for k, cam in enumerate(cameras)]
-    if not any(len(r) for r, _ in edge):
+    edge = _match(shifted, cut, labels, d2, start, dets.cut[real], s)
+    if not len(edge[0]):
         return out
     return [p._replace(u=np.vstack([p.u, e.u]), v=np.vstack([p.v, e.v]), noise=np.r_[p.noise, e.noise],
                        rows=np.r_[p.rows, e.rows])
-            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, edge, s))]
+            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, d2, start, edge, s))]
 
 
-def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, cam: CameraView, usable: np.ndarray,
-           s: HealthSettings) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols) of one camera's valid projections (N, 4) matched to its `usable` detections by 2D IoU of at
-    least `match_iou`."""
-    if not len(cam.dets):
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: Detections2D, start: np.ndarray,
+           usable: np.ndarray, s: HealthSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, cameras) of the cameras' valid projections (C, N, 4) matched to their `usable` detections
+    (the cameras' `d2` concatenated, `start` (C + 1,)) by 2D IoU of at least `match_iou`."""
     limit = 1.0 - s.match_iou
-    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), cam.dets.boxes, cam.dets.label,
-                             np.where(usable[:len(cam.dets)], limit, -1.0))
+    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), d2, start,
+                             np.where(usable, limit, -1.0))
 
 
-def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray,
-                matches: list[tuple[np.ndarray, np.ndarray]], s: HealthSettings) -> list[Pairs]:
+def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray, d2: Detections2D,
+                start: np.ndarray, matches: tuple[np.ndarray, np.ndarray, np.ndarray], s: HealthSettings
+                ) -> list[Pairs]:
     """Pairs of projections (C, N, 4, with the candidate corrections) and detections cut by the image border,
     through the bounds the border cuts in neither (`edge_points`): a small rotation moves those as it moves a
     centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse."""
     K, _, size = camera_arrays(cameras)
-    cam = np.concatenate([np.full(len(r), k) for k, (r, _) in enumerate(matches)])
-    rows = np.concatenate([r for r, _ in matches])
-    b = np.concatenate([c.dets.boxes[j] for c, (_, j) in zip(cameras, matches)])
+    rows, cols, cam = matches
+    b = d2.boxes[start[cam] + cols]
     pa, pb, ok = edge_points(proj[cam, rows], b, size[cam])
     Kinv = np.linalg.inv(K)[cam]
     u = np.einsum("nj,nji->ni", _rays_rows(pa, Kinv), candidates[cam])                # ray @ C: C^T ray
@@ -417,13 +410,14 @@ def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 
     return point(a), point(b), ~(low & high).any(axis=1)
 
 
-def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, matches: list[tuple[np.ndarray, np.ndarray]],
-                   expected: np.ndarray, votes: list[np.ndarray], s: HealthSettings) -> list[Pairs]:
-    """The Pairs of every camera's matched (rows, cols): rays through the centres of the box's stated projection
-    and of the detection, and the pair's noise; pairs with a corner behind the camera are left out."""
-    cam = np.concatenate([np.full(len(r), k) for k, (r, _) in enumerate(matches)])
-    rows = np.concatenate([r for r, _ in matches])
-    b = np.concatenate([c.dets.boxes[j] for c, (_, j) in zip(cameras, matches)])
+def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: Detections2D, start: np.ndarray,
+                   matches: tuple[np.ndarray, np.ndarray, np.ndarray], expected: np.ndarray, votes: list[np.ndarray],
+                   s: HealthSettings) -> list[Pairs]:
+    """The Pairs of every camera's matches (rows, cols, cameras; the cameras' detections `d2` concatenated):
+    rays through the centres of the box's stated projection and of the detection, and the pair's noise; pairs
+    with a corner behind the camera are left out."""
+    rows, cols, cam = matches
+    b = d2.boxes[start[cam] + cols]
     K, T, _ = camera_arrays(cameras)
     centre, ok = _stated_centres(boxes[cam, rows], T[cam], K[cam])
     det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2

@@ -1,6 +1,6 @@
 """Compiled per-box kernels (numba, compiled once and cached on disk): GAAM's solve, the box projection (cull,
-corners, pinhole, hull-image clip), the scale-NMS's near pairs, the class-gated image IoU cost of the 2D
-matchings, the LAP matrix of `assign` and the camera motion update's EKF step.
+corners, pinhole, hull-image clip), the class-gated image IoU cost of the 2D matchings, `assign`'s eligible
+pairs, LAP matrix and solve (one call) and the camera motion update's EKF step.
 
 GAAM evaluates the clipped image bounds of ~60 boxes and their IoU gradient 10 times per sync tick; in numpy
 that is ~100 calls per evaluation on arrays of a few dozen rows, i.e. per-call overhead (the matchings and the
@@ -9,8 +9,7 @@ instead and do the same IEEE operations in the same order as the numpy expressio
 so no fused multiply-adds; transcendental functions stay in numpy): the results are bit-identical. Matrix
 products stay in numpy (BLAS sums in its own order, with fused multiply-adds), but for the box projection, GAAM's
 Levenberg-Marquardt solve and the camera motion update's EKF step: their small products and solves are written
-out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit. Likewise the NMS pairs' centre
-distance (numpy: einsum), which only decides pairs at the gate's edge.
+out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit.
 numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
 cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
 """
@@ -347,13 +346,10 @@ def warm_up() -> None:
                    BOX_EDGES)
     project_kernel(np.ones((1, 1, 7)), np.ones((1, 1)), np.zeros((1, 1)), np.eye(3)[None], np.eye(4)[None], size,
                    BOX_EDGES)
-    eligible, _ = eligible_pairs(np.zeros((1, 1)), np.ones(1), np.ones(1))
-    dense_square(np.zeros((1, 1)), eligible, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(1),
-                 np.ones(1))
-    square_lap_kernel(np.zeros((1, 1)))
+    lap_kernel(np.zeros((1, 1)), np.ones(1), np.ones(1), 1, 2, True)
     image_match_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64), np.ones(1),
                        np.ones((1, 4)), np.zeros(1, dtype=np.int64), np.ones(1), np.array([0, 1]), 1, 2)
-    near_pairs_kernel(np.ones((1, 7)), np.zeros(1, dtype=np.int64), 1.0)
+    _warm_association()
     image_ekf_kernel(np.zeros((1, 1)), np.ones((1, 1, 1)), np.ones((1, 4, 1)), np.zeros((1, 4)), np.ones((1, 4)),
                      np.ones(1, dtype=np.int64), np.ones(5), np.ones((1, 1), dtype=np.bool_))
     offset_votes_kernel(np.ones((1, 1, 4)), np.ones((1, 1), dtype=np.bool_), np.zeros(1, dtype=np.int64),
@@ -364,6 +360,14 @@ def warm_up() -> None:
                         np.eye(3)[None], np.eye(4)[None], np.eye(3)[None], 1.0, 0.1)
     _warm_motion()
     _warm = True
+
+
+def _warm_association() -> None:
+    """FACM's gated 3D cost and the scale-NMS (association_kernels.py), on one box."""
+    from .association_kernels import gated_cost_kernel, nms_keep_kernel
+    box, label, flag = np.ones((1, 7)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_)
+    gated_cost_kernel(box, label, box, label, flag, 1.0)
+    nms_keep_kernel(box, label, 1.0, flag, np.ones(1))
 
 
 def _warm_motion() -> None:
@@ -492,6 +496,97 @@ def square_lap_kernel(cost):
     return col_of, True
 
 
+@njit(cache=True)
+def lap_kernel(cost, row_limit, col_limit, max_pairs, dense_max, components):
+    """`assignment.assign` up to the sparse solve: the eligible pairs (`eligible_pairs`), of more than
+    `max_pairs` only the `max_pairs` cheapest (stable order: row-major among equal costs), the rows and columns
+    with an eligible pair, and for at most `dense_max` of them together the solve of `dense_square` by
+    `square_lap_kernel`; with `components`, one connected component of the eligible pairs at a time (the same
+    optimum, ~5-50x less work at FACM's ~35 + 35 rows and columns of ~40 pairs, but among exactly tied optima
+    it may pick another than the single solve). Returns (matched rows, matched cols, pairs over the cap, status: 0 solved, 1 no full
+    matching, 2 too large for the dense solve), eligible (N, M)."""
+    eligible, count = eligible_pairs(cost, row_limit, col_limit)
+    over = max(count - max_pairs, 0)
+    if over:
+        pi, pj = np.nonzero(eligible)
+        costs = np.empty(count)
+        for k in range(count):
+            costs[k] = cost[pi[k], pj[k]]
+        cut = np.argsort(costs, kind="mergesort")[max_pairs:]
+        for k in cut:
+            eligible[pi[k], pj[k]] = False
+    row_any, col_any = np.zeros(cost.shape[0], np.bool_), np.zeros(cost.shape[1], np.bool_)
+    for i in range(cost.shape[0]):
+        for j in range(cost.shape[1]):
+            if eligible[i, j]:
+                row_any[i] = col_any[j] = True
+    rows, cols = np.flatnonzero(row_any), np.flatnonzero(col_any)
+    none = np.zeros(0, np.int64)
+    if len(rows) == 0:
+        return none, none, over, 0, eligible
+    if len(rows) + len(cols) > dense_max:
+        return rows, cols, over, 2, eligible
+    partner = np.full(len(rows), -1)                  # per eligible row: its matched column (-1: its dummy)
+    comp = _components(eligible, rows, cols) if components else np.zeros(len(rows) + len(cols), np.int64)
+    size = np.bincount(comp)
+    for c in range(len(size)):
+        if size[c] == 2:                              # one pair: the solve's own decision, written out
+            a, b = np.flatnonzero(comp == c)
+            if _pair_matched(cost[rows[a], cols[b - len(rows)]], row_limit[rows[a]] / 2,
+                             col_limit[cols[b - len(rows)]] / 2):
+                partner[a] = cols[b - len(rows)]
+            continue
+        sub_r, sub_c = rows[comp[:len(rows)] == c], cols[comp[len(rows):] == c]
+        col_of, feasible = square_lap_kernel(dense_square(cost, eligible, sub_r, sub_c, row_limit, col_limit))
+        if not feasible:
+            return none, none, over, 1, eligible
+        at = np.flatnonzero(comp[:len(rows)] == c)
+        for a in range(len(sub_r)):
+            if col_of[a] < len(sub_c):
+                partner[at[a]] = sub_c[col_of[a]]
+    matched = np.flatnonzero(partner >= 0)
+    return rows[matched], partner[matched], over, 0, eligible
+
+@njit(cache=True)
+def _pair_matched(c: float, row_dummy: float, col_dummy: float) -> bool:
+    """What `square_lap_kernel` does with [[c, row_dummy], [col_dummy, 0]]: row 0 takes column 0 at once if c is
+    at most its dummy's cost (on a tie the unmatched column wins), else it goes to its dummy and row 1's
+    search takes column 0 from it only if the reduced cost c - row_dummy is strictly below col_dummy."""
+    return c <= row_dummy or c - row_dummy < col_dummy
+
+
+@njit(cache=True)
+def _components(eligible, rows, cols):
+    """Connected components of the bipartite graph of eligible pairs among `rows` and `cols`: a label
+    0..K-1 per row, then per column (R + C,), numbered by their first row. The LAP of `dense_square` splits
+    into them: a row or column outside a component is matched to its own dummy at no cost to the others."""
+    nr, nc = len(rows), len(cols)
+    root = np.arange(nr + nc)
+    for a in range(nr):
+        for b in range(nc):
+            if eligible[rows[a], cols[b]]:
+                x, y = _find(root, a), _find(root, nr + b)
+                if x != y:
+                    root[max(x, y)] = min(x, y)
+    label = np.full(nr + nc, -1)
+    count = 0
+    for k in range(nr + nc):
+        r = _find(root, k)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        label[k] = label[r]
+    return label
+
+
+@njit(cache=True)
+def _find(root, k: int) -> int:
+    while root[k] != k:
+        root[k] = root[root[k]]
+        k = root[k]
+    return k
+
+
 # ---------------------------------------------------------------- the cameras' image matchings, one call
 
 @njit(cache=True)
@@ -592,29 +687,6 @@ def _dense_from_pairs(r, c, cost, row_limit, col_limit):
         big[nr + a, a] = col_limit[a] / 2
     return big
 
-
-# ---------------------------------------------------------------- scale-NMS pairs, compiled
-
-@njit(cache=True)
-def near_pairs_kernel(boxes, label, gate):
-    """The pairs (i, j), i < j, of rows ordered by class (boxes (n, 7), label (n,)) of one class whose centres
-    are closer than `gate` (Euclidean 3D, as geometry.center_distance), ordered by i, then j: (i, j) (K,)."""
-    n = len(label)
-    count = 0
-    for step in range(2):                       # count, then fill
-        i_out, j_out = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
-        k = 0
-        for i in range(n):
-            for j in range(i + 1, n):
-                if label[j] != label[i]:
-                    break
-                dx, dy, dz = boxes[i, 0] - boxes[j, 0], boxes[i, 1] - boxes[j, 1], boxes[i, 2] - boxes[j, 2]
-                if np.sqrt(dx * dx + dy * dy + dz * dz) < gate:
-                    if step == 1:
-                        i_out[k], j_out[k] = i, j
-                    k += 1
-        count = k
-    return i_out, j_out
 
 
 # ---------------------------------------------------------------- box projection, compiled

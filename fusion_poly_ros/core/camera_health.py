@@ -31,12 +31,11 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .assignment import concat_dets, match_image_boxes
+from .assignment import CameraDetections, concat_dets, match_image_boxes
 from .config import HealthSettings
-from .geometry import corners
-from .kernels import coarse_offsets_kernel, fit_rotations_kernel, offset_votes_kernel
+from .kernels import coarse_offsets_kernel, fit_rotations_kernel, matched_rays_kernel, offset_votes_kernel
 from .projection import at_camera_stamps, camera_arrays, project_into
-from .types import CameraView, Detections2D
+from .types import CameraView
 
 OK, CORRECTING, EXCLUDED = "ok", "correcting", "excluded"
 EXCLUDE_PAIRS, EXCLUDE_TRACKS = 5, 2     # evidence enough to judge a given extrinsic (a fit needs min_pairs)
@@ -354,38 +353,36 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     mine = [votes[voter == k] for k in range(len(cameras))]
     offset = coarse_offsets([list(past) + [v] for past, v in zip(past_votes, mine)], s)
     shifted = proj + np.concatenate([offset, offset], axis=1)[:, None, :]
-    d2, start = concat_dets([cam.dets for cam in cameras])
+    d2 = concat_dets([cam.dets for cam in cameras])
     real = dets.keep | dets.cut
-    matches = _match(shifted, valid, labels, d2, start, dets.keep[real], s)
-    out = _matched_pairs(cameras, boxes, d2, start, matches, expected, mine, s)
+    matches = _match(shifted, valid, labels, d2, dets.keep[real], s)
+    out = _matched_pairs(cameras, boxes, d2, matches, expected, mine, s)
     if not s.border_pairs:
         return out
-    edge = _match(shifted, cut, labels, d2, start, dets.cut[real], s)
+    edge = _match(shifted, cut, labels, d2, dets.cut[real], s)
     if not len(edge[0]):
         return out
     return [p._replace(u=np.vstack([p.u, e.u]), v=np.vstack([p.v, e.v]), noise=np.r_[p.noise, e.noise],
                        rows=np.r_[p.rows, e.rows])
-            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, d2, start, edge, s))]
+            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, d2, edge, s))]
 
 
-def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: Detections2D, start: np.ndarray,
-           usable: np.ndarray, s: HealthSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: CameraDetections, usable: np.ndarray,
+           s: HealthSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rows, cols, cameras) of the cameras' valid projections (C, N, 4) matched to their `usable` detections
-    (the cameras' `d2` concatenated, `start` (C + 1,)) by 2D IoU of at least `match_iou`."""
+    (of the cameras' detections `d2`) by 2D IoU of at least `match_iou`."""
     limit = 1.0 - s.match_iou
-    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), d2, start,
-                             np.where(usable, limit, -1.0))
+    return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), d2, np.where(usable, limit, -1.0))
 
 
-def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray, d2: Detections2D,
-                start: np.ndarray, matches: tuple[np.ndarray, np.ndarray, np.ndarray], s: HealthSettings
-                ) -> list[Pairs]:
+def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray, d2: CameraDetections,
+                matches: tuple[np.ndarray, np.ndarray, np.ndarray], s: HealthSettings) -> list[Pairs]:
     """Pairs of projections (C, N, 4, with the candidate corrections) and detections cut by the image border,
     through the bounds the border cuts in neither (`edge_points`): a small rotation moves those as it moves a
     centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse."""
     K, _, size = camera_arrays(cameras)
     rows, cols, cam = matches
-    b = d2.boxes[start[cam] + cols]
+    b = d2.boxes[d2.start[cam] + cols]
     pa, pb, ok = edge_points(proj[cam, rows], b, size[cam])
     Kinv = np.linalg.inv(K)[cam]
     u = np.einsum("nj,nji->ni", _rays_rows(pa, Kinv), candidates[cam])                # ray @ C: C^T ray
@@ -410,28 +407,25 @@ def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 
     return point(a), point(b), ~(low & high).any(axis=1)
 
 
-def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: Detections2D, start: np.ndarray,
+def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: CameraDetections,
                    matches: tuple[np.ndarray, np.ndarray, np.ndarray], expected: np.ndarray, votes: list[np.ndarray],
                    s: HealthSettings) -> list[Pairs]:
     """The Pairs of every camera's matches (rows, cols, cameras; the cameras' detections `d2` concatenated):
     rays through the centres of the box's stated projection and of the detection, and the pair's noise; pairs
     with a corner behind the camera are left out."""
     rows, cols, cam = matches
-    b = d2.boxes[start[cam] + cols]
     K, T, _ = camera_arrays(cameras)
-    centre, ok = _stated_centres(boxes[cam, rows], T[cam], K[cam])
-    det_centre = np.stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]], axis=1) / 2
-    extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
-    noise = (s.noise_px + s.noise_rel * extent) / K[cam, 0, 0]
-    Kinv = np.linalg.inv(K)
+    b = boxes[cam, rows]
+    u, v, noise, ok = matched_rays_kernel(b, np.cos(b[:, 6]), np.sin(b[:, 6]), d2.boxes[d2.start[cam] + cols], cam,
+                                          K, T, np.linalg.inv(K), float(s.noise_px), float(s.noise_rel))
     out = []
     for k in range(len(cameras)):
-        sel = (cam == k) & ok
-        if not (cam == k).any():
+        mine = cam == k
+        if not mine.any():
             out.append(Pairs.empty(int(expected[k]), votes[k]))
             continue
-        out.append(Pairs(_rays(centre[sel], Kinv[k]), _rays(det_centre[sel], Kinv[k]), noise[sel], rows[sel],
-                         int(expected[k]), int(sel.sum()), votes[k]))
+        sel = mine & ok
+        out.append(Pairs(u[sel], v[sel], noise[sel], rows[sel], int(expected[k]), int(sel.sum()), votes[k]))
     return out
 
 
@@ -458,22 +452,8 @@ def _touches_border(boxes: np.ndarray, size: np.ndarray, margin: float = 2.0) ->
     return ((boxes[..., :2] <= margin) | (boxes[..., 2:] >= size - margin)).any(axis=-1)
 
 
-def _stated_centres(boxes: np.ndarray, world_to_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres (M, 2) of the unclipped projections of boxes (M, 7), each into its camera (world_to_cam
-    (M, 4, 4), K (M, 3, 3)) with the stated extrinsic; ok where every corner is in front."""
-    pc = corners(boxes) @ np.swapaxes(world_to_cam[:, :3, :3], 1, 2) + world_to_cam[:, None, :3, 3]   # (M, 8, 3)
-    ok = (pc[..., 2] > 0.1).all(axis=1)
-    pix = pc @ np.swapaxes(K, 1, 2)
-    uv = pix[..., :2] / np.maximum(pix[..., 2:], 1e-6)
-    return (uv.min(axis=1) + uv.max(axis=1)) / 2, ok
-
-
 def _rays_rows(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
     """Unit rays (M, 3) through pixels (M, 2), each with its own inverse intrinsics Kinv (M, 3, 3)."""
     r = np.einsum("nij,nj->ni", Kinv, np.column_stack([pixels, np.ones(len(pixels))]))
     return r / _norms(r)[:, None]
 
-
-def _rays(pixels: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
-    r = np.column_stack([pixels, np.ones(len(pixels))]) @ Kinv.T
-    return r / _norms(r)[:, None]

@@ -377,8 +377,8 @@ class FusionPolyTracker:
         vel[born] = tr.out_velocity[report[born]]
         score = np.where(born, tr.out_score[report], tr.score[report])
         score = self.life.reported(score, tr.label[report], tr.covered[report])
-        return Tracks(tr.id[report], tr.label[report], np.maximum(score, 0.0), boxes, vel, tr.age[report],
-                      tr.hits[report], tr.kind[report])                # fancy indexing copies
+        return Tracks(tr.id[report].copy(), tr.label[report].copy(), np.maximum(score, 0.0), boxes, vel,
+                      tr.age[report].copy(), tr.hits[report].copy(), tr.kind[report].copy())
 
     def _track_output(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Boxes (n, 7) and velocities (n, 2) of tracks `idx`."""

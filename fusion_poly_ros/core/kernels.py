@@ -380,6 +380,16 @@ def _warm_motion() -> None:
 
 
 @njit(cache=True)
+def _box_iou(a, i, area_a, b, j):
+    """IoU of image boxes a[i] (area `area_a`) and b[j]; 0 for a zero-area union (as geometry.iou_2d)."""
+    iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
+    ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
+    inter = iw * ih
+    union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+@njit(cache=True)
 def image_cost_kernel(a, b, valid_a, label_a, label_b):
     """Class-gated 1 - IoU (N, M) of image boxes a (N, 4) against b (M, 4), as assignment.gated_cost of
     geometry.iou_2d: IoU 0 for zero-area unions and for rows that are not `valid_a`, +inf across classes."""
@@ -391,14 +401,7 @@ def image_cost_kernel(a, b, valid_a, label_a, label_b):
             if label_a[i] != label_b[j]:
                 cost[i, j] = np.inf
                 continue
-            iou = 0.0
-            if valid_a[i]:
-                iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
-                ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
-                inter = iw * ih
-                union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
-                iou = inter / union if union > 0 else 0.0
-            cost[i, j] = 1.0 - iou
+            cost[i, j] = 1.0 - (_box_iou(a, i, area_a, b, j) if valid_a[i] else 0.0)
     return cost
 
 
@@ -642,14 +645,7 @@ def _eligible_image_pairs(a, valid_a, label_a, row_limit, b, label_b, col_limit)
         for j in range(m):
             if label_a[i] != label_b[j]:
                 continue
-            iou = 0.0
-            if valid_a[i]:
-                iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
-                ih = _nan_max(_nan_min(a[i, 3], b[j, 3]) - _nan_max(a[i, 1], b[j, 1]), 0.0)
-                inter = iw * ih
-                union = area_a + (b[j, 2] - b[j, 0]) * (b[j, 3] - b[j, 1]) - inter
-                iou = inter / union if union > 0 else 0.0
-            cost = 1.0 - iou
+            cost = 1.0 - (_box_iou(a, i, area_a, b, j) if valid_a[i] else 0.0)
             if cost != cost or cost == np.inf or cost == -np.inf:
                 continue
             if cost <= _nan_min(row_limit[i], col_limit[j]):

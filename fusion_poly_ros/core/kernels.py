@@ -128,11 +128,17 @@ def clip_bounds_kernel(pts, size, edges):
     n_rows, npts, s = pts.shape[0], pts.shape[2], len(edges)
     boxes = np.full((n_rows, 4), -1.0)
     valid = np.zeros(n_rows, dtype=np.bool_)
-    scratch = (np.empty((2, npts + 2 + 2 * s)), np.empty((2, npts + 2 + 2 * s), dtype=np.bool_),
-               np.empty((2, 2, s)), np.empty((2, s)), np.ones(npts, dtype=np.bool_), np.empty(4))
+    scratch = _clip_scratch(npts, s)
     for n in range(n_rows):
         valid[n] = _clip_row(pts[n], size[n], edges, boxes[n], scratch)
     return boxes, valid
+
+
+@njit(cache=True)
+def _clip_scratch(npts: int, s: int):
+    """`_clip_row`'s scratch for hulls of `npts` points and `s` box edges."""
+    return (np.empty((2, npts + 2 + 2 * s)), np.empty((2, npts + 2 + 2 * s), dtype=np.bool_), np.empty((2, 2, s)),
+            np.empty((2, s)), np.ones(npts, dtype=np.bool_), np.empty(4))
 
 
 @njit(cache=True)
@@ -506,8 +512,8 @@ def lap_kernel(cost, row_limit, col_limit, max_pairs, dense_max, components):
     with an eligible pair, and for at most `dense_max` of them together the solve of `dense_square` by
     `square_lap_kernel`; with `components`, one connected component of the eligible pairs at a time (the same
     optimum, ~5-50x less work at FACM's ~35 + 35 rows and columns of ~40 pairs, but among exactly tied optima
-    it may pick another than the single solve). Returns (matched rows, matched cols, pairs over the cap, status: 0 solved, 1 no full
-    matching, 2 too large for the dense solve), eligible (N, M)."""
+    it may pick another than the single solve). Returns (matched rows, matched cols, pairs over the cap, status:
+    0 solved, 1 no full matching, 2 too large for the dense solve), eligible (N, M)."""
     eligible, count = eligible_pairs(cost, row_limit, col_limit)
     over = max(count - max_pairs, 0)
     if over:
@@ -549,6 +555,7 @@ def lap_kernel(cost, row_limit, col_limit, max_pairs, dense_max, components):
                 partner[at[a]] = sub_c[col_of[a]]
     matched = np.flatnonzero(partner >= 0)
     return rows[matched], partner[matched], over, 0, eligible
+
 
 @njit(cache=True)
 def _pair_matched(c: float, row_dummy: float, col_dummy: float) -> bool:
@@ -684,7 +691,6 @@ def _dense_from_pairs(r, c, cost, row_limit, col_limit):
     return big
 
 
-
 # ---------------------------------------------------------------- box projection, compiled
 
 @njit(cache=True)
@@ -698,9 +704,7 @@ def project_kernel(b, cos, sin, K, T, size, edges):
     C, N = K.shape[0], b.shape[1]
     out = np.full((C, N, 4), -1.0)
     valid = np.zeros((C, N), dtype=np.bool_)
-    s = len(edges)
-    scratch = (np.empty((2, 10 + 2 * s)), np.empty((2, 10 + 2 * s), dtype=np.bool_), np.empty((2, 2, s)),
-               np.empty((2, s)), np.ones(8, dtype=np.bool_), np.empty(4))
+    scratch = _clip_scratch(8, len(edges))
     planes, normals, offsets = np.zeros((3, 3)), np.empty((3, 3)), np.empty(3)
     pc, uv = np.empty((3, 8)), np.empty((2, 8))
     for c in range(C):
@@ -711,11 +715,7 @@ def project_kernel(b, cos, sin, K, T, size, edges):
                 continue
             front = True
             for p in range(8):
-                lx = _CORNER_SIGNS[p, 0] * (b[g, n, 4] * 0.5)
-                ly = _CORNER_SIGNS[p, 1] * (b[g, n, 3] * 0.5)
-                wx = cos[g, n] * lx - sin[g, n] * ly + b[g, n, 0]
-                wy = sin[g, n] * lx + cos[g, n] * ly + b[g, n, 1]
-                wz = _CORNER_SIGNS[p, 2] * (b[g, n, 5] * 0.5) + b[g, n, 2]
+                wx, wy, wz = _world_corner(b[g, n], cos[g, n], sin[g, n], p)
                 for i in range(3):
                     pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
                 front &= pc[2, p] > 0
@@ -727,6 +727,14 @@ def project_kernel(b, cos, sin, K, T, size, edges):
                     uv[i, p] = (K[c, i, 0] * pc[0, p] + K[c, i, 1] * pc[1, p] + K[c, i, 2] * pc[2, p]) / depth
             valid[c, n] = _clip_row(uv, size[c], edges, out[c, n], scratch)
     return out, valid
+
+
+@njit(cache=True)
+def _world_corner(box, co, si, p):
+    """Corner p of box (7,) (yaw cosine co, sine si) in world coordinates, as geometry.corners computes it."""
+    lx = _CORNER_SIGNS[p, 0] * (box[4] * 0.5)
+    ly = _CORNER_SIGNS[p, 1] * (box[3] * 0.5)
+    return (co * lx - si * ly + box[0], si * lx + co * ly + box[1], _CORNER_SIGNS[p, 2] * (box[5] * 0.5) + box[2])
 
 
 @njit(cache=True)
@@ -1024,11 +1032,7 @@ def matched_rays_kernel(b, cos, sin, det, cam, K, T, Kinv, noise_px, noise_rel):
         c = cam[m]
         low[:], high[:] = np.inf, -np.inf
         for p in range(8):
-            lx = _CORNER_SIGNS[p, 0] * (b[m, 4] * 0.5)
-            ly = _CORNER_SIGNS[p, 1] * (b[m, 3] * 0.5)
-            wx = cos[m] * lx - sin[m] * ly + b[m, 0]
-            wy = sin[m] * lx + cos[m] * ly + b[m, 1]
-            wz = _CORNER_SIGNS[p, 2] * (b[m, 5] * 0.5) + b[m, 2]
+            wx, wy, wz = _world_corner(b[m], cos[m], sin[m], p)
             x = T[c, 0, 0] * wx + T[c, 0, 1] * wy + T[c, 0, 2] * wz + T[c, 0, 3]
             y = T[c, 1, 0] * wx + T[c, 1, 1] * wy + T[c, 1, 2] * wz + T[c, 1, 3]
             z = T[c, 2, 0] * wx + T[c, 2, 1] * wy + T[c, 2, 2] * wz + T[c, 2, 3]

@@ -20,9 +20,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from fusion_poly_ros.core.kalman import wrap_angle
+from fusion_poly_ros.core.kernels import pose_at_kernel
 from fusion_poly_ros.core.types import CameraView, Detections2D, Detections3D, Tick
 from fusion_poly_ros.sync import RawTick
-from msg_adapters.transforms import invert, matrix_to_quat, quat_to_matrix, slerp
+from msg_adapters.transforms import invert
 
 # per-message row caps (bounded work per tick): 2x the nuScenes detection challenge's 500 boxes per sample,
 # and 7x the ~40 boxes of a nuScenes-density camera image
@@ -31,7 +32,7 @@ MAX_ROWS_2D = 300
 
 
 class PoseBuffer:
-    """Ego poses T_world<-ego by stamp; linear translation + slerp rotation between samples.
+    """Ego poses T_world<-ego by stamp; linear translation + slerp rotation between samples (kernels.pose_at_kernel).
 
     Beyond the first/last sample the end segment is extrapolated (a single sample is held constant) up to
     `max_extrapolation` seconds; further away the query has no pose. Poses older than the newest - `max_age`
@@ -43,7 +44,7 @@ class PoseBuffer:
         self.max_extrapolation, self.max_age = float(max_extrapolation), float(max_age)
         self._stamps: list[float] = []
         self._trans: list[np.ndarray] = []
-        self._quat: list[np.ndarray | _Pending] = []       # quaternions, or rotations not converted yet
+        self._rot: list[np.ndarray] = []                   # rotation matrices (quaternions only where queried)
         self.stats = {"added": 0, "interpolated": 0, "extrapolated": 0, "no_pose": 0, "rejected": 0, "jumps": 0}
 
     def __len__(self) -> int:
@@ -51,7 +52,7 @@ class PoseBuffer:
 
     def clear(self) -> None:
         """Forget all poses (e.g. when the input loops)."""
-        self._stamps, self._trans, self._quat = [], [], []
+        self._stamps, self._trans, self._rot = [], [], []
 
     def add(self, stamp: float, world_from_ego: np.ndarray) -> bool:
         """Store a pose (a pose at an existing stamp replaces it); False (counted) if not finite."""
@@ -59,17 +60,17 @@ class PoseBuffer:
         if not (np.isfinite(m).all() and np.isfinite(stamp)):
             self.stats["rejected"] += 1
             return False
-        q = _Pending(m[:3, :3].copy())     # converted when a query first reads it
+        r = m[:3, :3].copy()
         if self._stamps and stamp < self._stamps[-1] - self.max_age:
             self.clear()
             self.stats["jumps"] += 1
         i = bisect.bisect_left(self._stamps, stamp)
         if i < len(self._stamps) and self._stamps[i] == stamp:
-            self._trans[i], self._quat[i] = m[:3, 3].copy(), q
+            self._trans[i], self._rot[i] = m[:3, 3].copy(), r
         else:
             self._stamps.insert(i, float(stamp))
             self._trans.insert(i, m[:3, 3].copy())
-            self._quat.insert(i, q)
+            self._rot.insert(i, r)
         self._prune()
         self.stats["added"] += 1
         return True
@@ -86,56 +87,27 @@ class PoseBuffer:
         if not len(self._stamps) or not len(s):
             self.stats["no_pose"] += len(s)
             return out, np.zeros(len(s), dtype=bool)
-        t, p, q = self._window(s)
-        outside = np.maximum(self._stamps[0] - s, s - self._stamps[-1])
-        ok = outside <= self.max_extrapolation
-        self.stats["interpolated"] += int((outside <= 0).sum())
-        self.stats["extrapolated"] += int(((outside > 0) & ok).sum())
-        self.stats["no_pose"] += int((~ok).sum())
-        if len(t) == 1:
-            trans, quat = np.repeat(p, len(s), axis=0), np.repeat(q, len(s), axis=0)
-        else:
-            i = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
-            u = (s - t[i]) / (t[i + 1] - t[i])
-            trans = p[i] + u[:, None] * (p[i + 1] - p[i])
-            quat = slerp(q[i], q[i + 1], u)
-        out[:, :3, :3] = quat_to_matrix(quat)
-        out[:, :3, 3] = trans
-        out[:, 3] = [0.0, 0.0, 0.0, 1.0]
-        out[~ok] = np.nan
+        ok, counts = np.zeros(len(s), dtype=bool), np.zeros(3, dtype=np.int64)
+        pose_at_kernel(*self._window(s), s, self.max_extrapolation, out, ok, counts)
+        for key, n in zip(("interpolated", "extrapolated", "no_pose"), counts.tolist()):
+            self.stats[key] += n
         return out, ok
 
     def _window(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Stamps, translations and quaternions of the samples that bracket every query stamp `s` (at least
+        """Stamps, translations and rotations of the samples that bracket every query stamp `s` (at least
         the two end samples' segment): the same segments as over all samples, without copying them all."""
         n = len(self._stamps)
         lo, hi = 0, n - 1
         if n > 2 and np.isfinite(s).all():
             lo = min(max(bisect.bisect_right(self._stamps, float(s.min())) - 1, 0), n - 2)
             hi = max(min(bisect.bisect_right(self._stamps, float(s.max())), n - 1), lo + 1)
-        self._convert_pending(lo, hi + 1)
         return (np.array(self._stamps[lo:hi + 1]), np.array(self._trans[lo:hi + 1]),
-                np.array(self._quat[lo:hi + 1]))
-
-    def _convert_pending(self, start: int, stop: int) -> None:
-        """Quaternions for the rotations still pending among samples start..stop-1 (only those a query reads)."""
-        pending = [i for i in range(start, stop) if isinstance(self._quat[i], _Pending)]
-        if pending:
-            quats = matrix_to_quat(np.array([self._quat[i].matrix for i in pending]))
-            for i, q in zip(pending, quats):
-                self._quat[i] = q
+                np.array(self._rot[lo:hi + 1]))
 
     def _prune(self) -> None:
         cut = bisect.bisect_left(self._stamps, self._stamps[-1] - self.max_age)
         if cut:
-            del self._stamps[:cut], self._trans[:cut], self._quat[:cut]
-
-
-@dataclass(frozen=True)
-class _Pending:
-    """A pose's rotation matrix whose quaternion is not computed yet (converted in batches, as queries read it)."""
-
-    matrix: np.ndarray
+            del self._stamps[:cut], self._trans[:cut], self._rot[:cut]
 
 
 @dataclass(frozen=True)

@@ -140,6 +140,47 @@ def test_queries_among_many_poses_use_the_bracketing_samples_hand_computed():
             else:
                 assert np.isnan(m).all()
 
+
+def reference_poses(t, trans, rot, s):
+    """The numpy reference of kernels.pose_at_kernel for in-range stamps: transforms' matrix_to_quat, slerp and
+    quat_to_matrix on each query's segment."""
+    T = ma.transforms
+    q = T.matrix_to_quat(rot)
+    out = np.zeros((len(s), 4, 4))
+    out[:, 3, 3] = 1.0
+    if len(t) == 1:
+        out[:, :3, :3], out[:, :3, 3] = T.quat_to_matrix(q[[0] * len(s)]), trans[0]
+        return out
+    i = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
+    u = (s - t[i]) / (t[i + 1] - t[i])
+    out[:, :3, :3] = T.quat_to_matrix(T.slerp(q[i], q[i + 1], u))
+    out[:, :3, 3] = trans[i] + u[:, None] * (trans[i + 1] - trans[i])
+    return out
+
+
+def test_pose_kernel_matches_the_numpy_reference_on_random_rotations():
+    """Random rotations about random axes (every Shepperd branch, quaternion signs flipping between samples),
+    queries inside, at and beyond the samples, and a sample pair almost equal (the small-angle branch)."""
+    from fusion_poly_ros.core.kernels import pose_at_kernel
+    rng = np.random.default_rng(3)
+    for m in (1, 2, 7):
+        t = np.sort(rng.uniform(0, 2, m)) if m > 1 else np.array([1.0])
+        q = rng.normal(size=(m, 4))
+        if m == 7:
+            q[4] = q[3] + 1e-15                      # a segment of (almost) no rotation
+        rot = ma.transforms.quat_to_matrix(q / np.linalg.norm(q, axis=1, keepdims=True))
+        trans = rng.normal(size=(m, 3))
+        s = np.r_[rng.uniform(t[0] - 0.05, t[-1] + 0.05, 40), t, t[0] - 0.2, t[-1] + 0.3]
+        out, ok, counts = np.empty((len(s), 4, 4)), np.zeros(len(s), bool), np.zeros(3, np.int64)
+        pose_at_kernel(t, trans, rot, s, 0.1, out, ok, counts)
+        outside = np.maximum(t[0] - s, s - t[-1])
+        np.testing.assert_array_equal(ok, outside <= 0.1)
+        assert counts.tolist() == [(outside <= 0).sum(), ((outside > 0) & ok).sum(), (~ok).sum()]
+        assert np.isnan(out[~ok]).all()
+        np.testing.assert_allclose(out[ok], reference_poses(t, trans, rot, s[ok]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out[ok][:, :3, :3] @ np.swapaxes(out[ok][:, :3, :3], 1, 2),
+                                   np.broadcast_to(np.eye(3), (ok.sum(), 3, 3)), atol=1e-12)
+
 # ---------------------------------------------------------------------------------------- ego -> world
 def test_transform_detections_hand_computed():
     d = Detections3D([[1.0, 0.0, 0.5, 2.0, 4.0, 1.5, 0.2], [0.0, -2.0, 0.0, 1.0, 1.0, 1.0, 3.0]],

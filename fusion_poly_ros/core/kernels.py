@@ -365,6 +365,7 @@ def warm_up() -> None:
     matched_rays_kernel(np.ones((1, 7)), np.ones(1), np.zeros(1), np.ones((1, 4)), np.zeros(1, dtype=np.int64),
                         np.eye(3)[None], np.eye(4)[None], np.eye(3)[None], 1.0, 0.1)
     _warm_motion()
+    _warm_frames()
     _warm = True
 
 
@@ -374,6 +375,12 @@ def _warm_association() -> None:
     box, label, flag = np.ones((1, 7)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_)
     gated_cost_kernel(box, label, box, label, flag, 1.0)
     nms_keep_kernel(box, label, 1.0, flag, np.ones(1))
+
+
+def _warm_frames() -> None:
+    """The ego pose interpolation (frontend.PoseBuffer), on two samples."""
+    pose_at_kernel(np.array([0.0, 1.0]), np.zeros((2, 3)), np.stack([np.eye(3)] * 2), np.array([0.5]), 0.1,
+                   np.empty((1, 4, 4)), np.zeros(1, dtype=np.bool_), np.zeros(3, dtype=np.int64))
 
 
 def _warm_motion() -> None:
@@ -1055,3 +1062,97 @@ def _unit_ray(Kinv, px, py, out) -> None:
     norm = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
     for i in range(3):
         out[i] /= norm
+
+
+# ---------------------------------------------------------------- ego pose interpolation (frontend.PoseBuffer)
+
+@njit(cache=True)
+def pose_at_kernel(t, trans, rot, s, max_extrapolation, out, ok, counts) -> None:
+    """PoseBuffer.at_many over samples at stamps t (m,) ascending, m >= 1, with translations trans (m, 3) and
+    rotation matrices rot (m, 3, 3): out[k] (4, 4) = the pose at s[k] (NaN where s[k] is more than
+    `max_extrapolation` outside the samples, ok[k] False), counts += (interpolated, extrapolated, no pose).
+    Each query uses its segment (the end segments extrapolate; one sample is held): translation linear, rotation
+    the slerp of the two samples' quaternions, with msg_adapters.transforms' formulas (matrix_to_quat, slerp,
+    quat_to_matrix) in their order; their sin / cos / arctan2 round as libm does, not numpy's SIMD loops."""
+    m = t.shape[0]
+    q0, q1, qs = np.empty(4), np.empty(4), np.empty(4)
+    for k in range(s.shape[0]):
+        outside = max(t[0] - s[k], s[k] - t[m - 1])
+        ok[k] = outside <= max_extrapolation
+        if not ok[k]:
+            out[k] = np.nan
+            counts[2] += 1
+            continue
+        counts[0 if outside <= 0 else 1] += 1
+        if m == 1:
+            _rotation_quat(rot[0], qs)
+            for a in range(3):
+                out[k, a, 3] = trans[0, a]
+        else:
+            i = min(max(np.searchsorted(t, s[k], side="right") - 1, 0), m - 2)
+            u = (s[k] - t[i]) / (t[i + 1] - t[i])
+            for a in range(3):
+                out[k, a, 3] = trans[i, a] + u * (trans[i + 1, a] - trans[i, a])
+            _rotation_quat(rot[i], q0)
+            _rotation_quat(rot[i + 1], q1)
+            _slerp(q0, q1, u, qs)
+        _quat_rotation(qs, out[k])
+        out[k, 3, 0], out[k, 3, 1], out[k, 3, 2], out[k, 3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
+def _rotation_quat(r, q) -> None:
+    """transforms.matrix_to_quat of one matrix into q (x, y, z, w), w >= 0 (Shepperd's method)."""
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    pick, best = 0, r[0, 0]
+    for j, value in ((1, r[1, 1]), (2, r[2, 2]), (3, trace)):
+        if value > best:
+            pick, best = j, value
+    if pick == 0:
+        q[0], q[1], q[2], q[3] = 1 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0], r[2, 1] - r[1, 2]
+    elif pick == 1:
+        q[0], q[1], q[2], q[3] = r[0, 1] + r[1, 0], 1 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1], r[0, 2] - r[2, 0]
+    elif pick == 2:
+        q[0], q[1], q[2], q[3] = r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1 - r[0, 0] - r[1, 1] + r[2, 2], r[1, 0] - r[0, 1]
+    else:
+        q[0], q[1], q[2], q[3] = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1], 1 + trace
+    _normalise(q, -1.0 if q[3] < 0 else 1.0)
+
+
+@njit(cache=True)
+def _normalise(q, sign: float) -> None:
+    """q <- sign q / |q| (the norm as numpy's: the squares summed in order)."""
+    norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for a in range(4):
+        q[a] = sign * (q[a] / norm)
+
+
+@njit(cache=True)
+def _quat_product(ax, ay, az, aw, bx, by, bz, bw, out) -> None:
+    """transforms.quat_multiply: out = a * b (x, y, z, w)."""
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+
+
+@njit(cache=True)
+def _slerp(q0, q1, u: float, out) -> None:
+    """transforms.slerp of one pair: out a fraction u of the way from q0 to q1 along the shorter arc."""
+    d = np.empty(4)
+    _quat_product(-q0[0], -q0[1], -q0[2], q0[3], q1[0], q1[1], q1[2], q1[3], d)
+    _normalise(d, -1.0 if d[3] < 0 else 1.0)
+    half_sin = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    half = np.arctan2(half_sin, d[3])
+    scale = u if half_sin < 1e-12 else np.sin(u * half) / half_sin
+    _quat_product(q0[0], q0[1], q0[2], q0[3], d[0] * scale, d[1] * scale, d[2] * scale, np.cos(u * half), out)
+    _normalise(out, 1.0)
+
+
+@njit(cache=True)
+def _quat_rotation(q, out) -> None:
+    """transforms.quat_to_matrix of one unit quaternion into out[:3, :3]."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)

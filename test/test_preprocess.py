@@ -8,7 +8,8 @@ from msg_adapters.decoded import finish_3d
 
 from fusion_poly_ros.core.config import default_config
 from fusion_poly_ros.core.geometry import agiou_bev, center_distance, iou_bev
-from fusion_poly_ros.core.preprocess import fuse, scale_nms, scale_nms_index, score_filter, validate_2d, validate_3d
+from fusion_poly_ros.core.preprocess import (fuse, invalid_rows_2d, invalid_rows_3d, rows_valid_2d, rows_valid_3d,
+                                             scale_nms, scale_nms_index, score_filter, validate_2d, validate_3d)
 from fusion_poly_ros.core.types import CLASS_INDEX, Detections2D, Detections3D
 from scene import cameras_at
 
@@ -59,6 +60,44 @@ def test_validate_3d_drops_and_counts_each_reason():
     clean = _dets([good], [CAR])
     drops = Counter()
     assert validate_3d(clean, drops) is clean and not drops
+
+
+def test_rows_valid_agrees_with_the_numpy_checks_for_every_single_fault():
+    """The compiled all-rows-valid check against invalid_rows_3d / _2d: clean tables, then one bad value per
+    table at every field and kind (NaN, inf, zero or negative size, empty or inverted box, class and score
+    bounds, the bounds themselves valid), and tables of inconsistent shapes (False: the numpy path decides)."""
+    rng = np.random.default_rng(5)
+    b3 = np.c_[rng.normal(size=(6, 3)), rng.uniform(0.1, 5, (6, 3)), rng.uniform(-3, 3, 6)]
+    x1, y1 = rng.uniform(0, 500, 6), rng.uniform(0, 500, 6)
+    b2 = np.c_[x1, y1, x1 + rng.uniform(1, 50, 6), y1 + rng.uniform(1, 50, 6)]
+    vel, score, label = rng.normal(size=(6, 2)), np.r_[0.0, 1.0, rng.uniform(0, 1, 4)], np.r_[0, 6, 1, 2, 3, 4]
+    assert rows_valid_3d(b3, vel, score, label) and rows_valid_2d(b2, score, label)
+    assert rows_valid_3d(b3[:0], vel[:0], score[:0], label[:0]) and rows_valid_2d(b2[:0], score[:0], label[:0])
+    faults = [("box", j, v) for j in range(7) for v in (np.nan, np.inf, 0.0, -1.0)] + \
+        [("vel", j, v) for j in range(2) for v in (np.nan, -np.inf)] + \
+        [("score", 0, v) for v in (np.nan, -1e-9, 1 + 1e-9, 0.0, 1.0)] + [("label", 0, v) for v in (-1, 7, 6, 0)]
+    for field, j, value in faults:
+        for image in (False, True):
+            if image and field == "vel":
+                continue
+            arrays = {"box": (b2 if image else b3).copy(), "vel": vel.copy(), "score": score.copy(),
+                      "label": label.copy()}
+            r = rng.integers(6)
+            if field in ("box", "vel"):
+                if image and j > 3:
+                    continue
+                arrays[field][r, j] = value
+            else:
+                arrays[field][r] = value
+            if image:
+                checks = invalid_rows_2d(arrays["box"], arrays["score"], arrays["label"])
+                got = rows_valid_2d(arrays["box"], arrays["score"], arrays["label"])
+            else:
+                checks = invalid_rows_3d(arrays["box"], arrays["vel"], arrays["score"], arrays["label"])
+                got = rows_valid_3d(arrays["box"], arrays["vel"], arrays["score"], arrays["label"])
+            assert got == (not any(c.any() for c in checks.values())), (field, j, value, image)
+    assert not rows_valid_3d(b3, vel[:5], score, label) and not rows_valid_3d(b3[:, :6], vel, score, label)
+    assert not rows_valid_2d(b2, score[:5], label) and not rows_valid_2d(b3, score, label)
 
 
 def test_validate_2d_drops_and_counts_each_reason():

@@ -378,9 +378,10 @@ def _warm_association() -> None:
 
 
 def _warm_frames() -> None:
-    """The ego pose interpolation (frontend.PoseBuffer), on two samples."""
+    """The ego pose interpolation (frontend.PoseBuffer), on two samples, and the input rows' validity check."""
     pose_at_kernel(np.array([0.0, 1.0]), np.zeros((2, 3)), np.stack([np.eye(3)] * 2), np.array([0.5]), 0.1,
                    np.empty((1, 4, 4)), np.zeros(1, dtype=np.bool_), np.zeros(3, dtype=np.int64))
+    rows_valid_kernel(np.ones((1, 7)), np.zeros((1, 2)), np.ones(1), np.zeros(1, dtype=np.int64), 1, False)
 
 
 def _warm_motion() -> None:
@@ -1156,3 +1157,27 @@ def _quat_rotation(q, out) -> None:
     out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
     out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+
+
+# ---------------------------------------------------------------- input validation, the common case (preprocess)
+
+@njit(cache=True)
+def rows_valid_kernel(boxes, velocity, score, label, n_classes, image) -> bool:
+    """Whether every row passes preprocess.invalid_rows_3d's checks (image False: boxes (n, 7), velocity (n, 2))
+    or invalid_rows_2d's (image True: boxes (n, 4) [x1, y1, x2, y2], velocity (n, 0)): finite values, positive
+    sizes or a non-empty box, a class in [0, n_classes), a score in [0, 1]."""
+    for r in range(boxes.shape[0]):
+        if not (0 <= label[r] < n_classes and 0.0 <= score[r] <= 1.0):
+            return False
+        for j in range(boxes.shape[1]):
+            if not np.isfinite(boxes[r, j]):
+                return False
+        for j in range(velocity.shape[1]):
+            if not np.isfinite(velocity[r, j]):
+                return False
+        if image:
+            if not (boxes[r, 2] > boxes[r, 0] and boxes[r, 3] > boxes[r, 1]):
+                return False
+        elif not (boxes[r, 3] > 0 and boxes[r, 4] > 0 and boxes[r, 5] > 0):
+            return False
+    return True

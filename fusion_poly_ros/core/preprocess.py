@@ -10,6 +10,7 @@ from .assignment import CameraDetections, concat_dets, match_image_boxes
 from .config import ClassParams
 from .coverage import covered_from_valid
 from .association_kernels import nms_keep_kernel
+from .kernels import rows_valid_kernel
 from .projection import project_into
 from .types import CLASSES, CameraView, Detections2D, Detections3D
 
@@ -44,6 +45,28 @@ def invalid_rows_2d(boxes: np.ndarray, score: np.ndarray, label: np.ndarray) -> 
             "score_out_of_range": ~((score >= 0) & (score <= 1))}
 
 
+def rows_valid_3d(boxes: np.ndarray, velocity: np.ndarray, score: np.ndarray, label: np.ndarray) -> bool:
+    """Whether no row fails a check of invalid_rows_3d (one compiled pass; the usual case). False for arrays of
+    inconsistent shapes, which the caller's numpy path then handles."""
+    n = len(boxes)
+    if np.shape(boxes) != (n, 7) or np.shape(velocity) != (n, 2) or np.shape(score) != (n,) or np.shape(label) != (n,):
+        return False
+    return rows_valid_kernel(np.ascontiguousarray(boxes, np.float64), np.ascontiguousarray(velocity, np.float64),
+                             np.ascontiguousarray(score, np.float64), np.ascontiguousarray(label, np.int64),
+                             len(CLASSES), False)
+
+
+def rows_valid_2d(boxes: np.ndarray, score: np.ndarray, label: np.ndarray) -> bool:
+    """Whether no row fails a check of invalid_rows_2d (one compiled pass; the usual case; False for
+    inconsistent shapes, as rows_valid_3d)."""
+    n = len(boxes)
+    if np.shape(boxes) != (n, 4) or np.shape(score) != (n,) or np.shape(label) != (n,):
+        return False
+    return rows_valid_kernel(np.ascontiguousarray(boxes, np.float64), np.empty((len(boxes), 0)),
+                             np.ascontiguousarray(score, np.float64), np.ascontiguousarray(label, np.int64),
+                             len(CLASSES), True)
+
+
 def drop_rows(n: int, checks: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, int]]:
     """Rows failing no check, and per reason the count of rows whose first failing check it is (dict order)."""
     remaining = np.ones(n, dtype=bool)
@@ -61,6 +84,8 @@ def drop_rows(n: int, checks: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[s
 
 def validate_3d(dets: Detections3D, drops: Counter) -> Detections3D:
     """Drop invalid rows (invalid_rows_3d), counted in `drops` as 3d_<reason>."""
+    if rows_valid_3d(dets.boxes, dets.velocity, dets.score, dets.label):
+        return dets
     keep, dropped = drop_rows(len(dets), invalid_rows_3d(dets.boxes, dets.velocity, dets.score, dets.label))
     drops.update({f"3d_{reason}": n for reason, n in dropped.items()})
     return dets if keep.all() else dets.subset(keep)
@@ -68,6 +93,8 @@ def validate_3d(dets: Detections3D, drops: Counter) -> Detections3D:
 
 def validate_2d(dets: Detections2D, drops: Counter) -> Detections2D:
     """Drop invalid 2D rows (invalid_rows_2d), counted in `drops` as 2d_<reason>."""
+    if rows_valid_2d(dets.boxes, dets.score, dets.label):
+        return dets
     keep, dropped = drop_rows(len(dets), invalid_rows_2d(dets.boxes, dets.score, dets.label))
     drops.update({f"2d_{reason}": n for reason, n in dropped.items()})
     return dets if keep.all() else dets.subset(keep)

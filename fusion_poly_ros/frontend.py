@@ -187,6 +187,7 @@ class TickBuilder:
         self._counts: dict[str, int] = {}
         self._per_camera: dict[str, dict[str, int]] = {
             "no_camera_info": {}, "camera_no_pose": {}, "camera_frame_mismatch": {}, "rows_over_cap_2d": {}}
+        self.drop_total = 0                 # every count of `stats` but sync_built / async_built, summed
 
     @property
     def stats(self) -> dict[str, Any]:
@@ -247,11 +248,13 @@ class TickBuilder:
     def _skip(self, reason: str, name: str, n: int = 1) -> None:
         counts = self._per_camera[reason]
         counts[name] = counts.get(name, 0) + n
+        self.drop_total += n
         return None
 
     def _count(self, key: str, n: int = 1) -> None:
         if n:
             self._counts[key] = self._counts.get(key, 0) + n
+            self.drop_total += 0 if key.endswith("_built") else n
 
 
 def top_k(dets: Detections3D | Detections2D, k: int) -> tuple[Detections3D | Detections2D, int]:

@@ -128,6 +128,7 @@ class Pipeline:
         self._ready: deque[tuple[RawTick, float, float]] = deque()     # (tick, release wall, emitted at)
         self._pose_newest = -np.inf
         self._pose_jumps = 0
+        self._builder_seen: tuple[int, dict[str, int]] = (0, {})   # builder drops reported so far
 
     # ------------------------------------------------------------------ inputs
     def lidar(self, decoded: Any, now: float, wall: float = 0.0, token: str = "") -> list[TrackedTick]:
@@ -216,9 +217,8 @@ class Pipeline:
             self._report("tracker_reset", f"input stamps jumped back in time (bag looped?) to {raw.stamp:.3f}: "
                          "tracker reset", False)
             self._reset_tracker()
-        before = self.builder.stats
         tick = self.builder.build(raw, raw.lidar.token if raw.sync else "")
-        self._report_builder_drops(before, raw)
+        self._report_builder_drops(raw)
         if tick is None:
             return None
         try:
@@ -245,8 +245,13 @@ class Pipeline:
             self._report(f"{source}.rows.{reason}", f"{source} message at {stamp:.3f}: {n} rows dropped ({reason})",
                          False)
 
-    def _report_builder_drops(self, before: dict[str, Any], raw: RawTick) -> None:
-        old, new = flatten_counts("", before), flatten_counts("", self.builder.stats)
+    def _report_builder_drops(self, raw: RawTick) -> None:
+        """Report the tick builder's counts that grew since the last report (none in the usual tick)."""
+        total, old = self._builder_seen
+        if self.builder.drop_total == total:
+            return
+        new = flatten_counts("", self.builder.stats)
+        self._builder_seen = (self.builder.drop_total, new)
         for key in (k for k, v in new.items() if v > old.get(k, 0) and not k.endswith("_built")):
             self._report(f"tick.{key}", f"tick at {raw.stamp:.3f}: {key.replace('.', ' of ')}", False)
 

@@ -106,13 +106,15 @@ class FusionPolyTracker:
         dt = self._dt(tick)
         self._e = self._mid_frames(tick.sync, dt)
         self._timed("predict", self._predict, tick, dt, cameras)
+        posterior = None                # every track's output box and velocity after the tick's updates
         if tick.sync:
             self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
             if self._health_settings.enabled:
-                self._timed("health", self._observe_health, tick, raw_cameras)
+                posterior = self._track_output(np.arange(len(self.tracks)))
+                self._timed("health", self._observe_health, tick, raw_cameras, posterior[1])
         else:
             self._async(tick, cameras)
-        out = self._timed("lifecycle", self._finish, tick.sync)
+        out = self._timed("lifecycle", self._finish, tick.sync, posterior)
         self.last_stamp, self.last_output = tick.stamp, out
         return out
 
@@ -212,15 +214,14 @@ class FusionPolyTracker:
         integer = self.cfg.official.integer_pixels
         return refine(mix, box2d, camera, cameras, self.gaam, self.stats, integer_pixels=integer)
 
-    def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
+    def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...], velocity: np.ndarray) -> None:
         """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick, at the
-        raw 3D box that updated them: GAAM and the track state were pulled by the cameras' own extrinsics, so
-        they would make a wrong extrinsic look right."""
+        raw 3D box that updated them (`velocity`: every track's output velocity): GAAM and the track state were
+        pulled by the cameras' own extrinsics, so they would make a wrong extrinsic look right."""
         tr, n = self.tracks, len(self._lidar_box)
         lidar = (tr.kind[:n] == UpdateKind.MIX) | (tr.kind[:n] == UpdateKind.LIDAR)
         rows = np.flatnonzero(lidar & (tr.score[:n] >= self._health_settings.min_score))
-        _, vel = self._track_output(rows)
-        self.health.observe(cameras, self._lidar_box[rows], tr.label[rows], vel, tick.stamp, tr.id[rows])
+        self.health.observe(cameras, self._lidar_box[rows], tr.label[rows], velocity[rows], tick.stamp, tr.id[rows])
 
     def _filter_pure3d(self, fused) -> tuple[Detections3D, np.ndarray]:
         """Score filter (LiDAR-only thresholds for uncovered rows) and scale-NMS; rows and their coverage."""
@@ -360,19 +361,25 @@ class FusionPolyTracker:
         self.tracks.append(new)
 
     # ----------------------------------------------------------------- lifecycle and output
-    def _finish(self, sync: bool) -> Tracks:
+    def _finish(self, sync: bool, posterior: tuple[np.ndarray, np.ndarray] | None = None) -> Tracks:
+        """Records, deletion and the reported tracks; `posterior`: every track's output (boxes, velocities) if
+        already computed (`_track_output`, elementwise: the same values as of the reported rows alone)."""
         tr = self.tracks
         born = tr.kind == UpdateKind.BIRTH
         w = 1.0 + self._e if sync else self._e         # the online average, weighted by time (fate.py)
         tr.score_sum += w * tr.score
         tr.n_records += w
         dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label, tr.covered) & ~born
+        alive = np.flatnonzero(~dead)
         if dead.any():
             self.stats["tracks_ended"] += int(dead.sum())
-            tr.keep(~dead)
+            tr.keep(alive)
         confirmed = tr.hits >= self.life.min_hit[tr.label]
         report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate.punish_num))
-        boxes, vel = self._track_output(report)
+        if posterior is None:
+            boxes, vel = self._track_output(report)
+        else:
+            boxes, vel = posterior[0][alive[report]], posterior[1][alive[report]]
         born = tr.kind[report] == UpdateKind.BIRTH
         vel[born] = tr.out_velocity[report[born]]
         score = np.where(born, tr.out_score[report], tr.score[report])

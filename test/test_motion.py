@@ -83,6 +83,21 @@ def test_init_state_layouts():
     np.testing.assert_allclose(init_state("BICYCLE", BOX, vel), [[10, -5, 1, 2, 4.5, 1.6, 5, 0, 0.3, 0]])
 
 
+def test_init_rows_equals_init_state_per_model_bit_for_bit():
+    """Rows of every model mixed (yaws beyond pi to wrap), padded to 13 columns with zeros; and no rows."""
+    rng = np.random.default_rng(4)
+    models = rng.permutation(np.repeat(np.arange(len(MODELS)), 4))
+    boxes = np.c_[rng.normal(0, 20, (len(models), 6)), rng.uniform(-9, 9, len(models))]
+    vel = rng.normal(0, 5, (len(models), 2))
+    X = motion.init_rows(models, boxes, vel, 13)
+    for m, name in enumerate(MODELS):
+        sel = models == m
+        d = STATE_DIM[name]
+        np.testing.assert_array_equal(X[sel, :d], init_state(name, boxes[sel], vel[sel]))
+        assert not X[sel, d:].any()
+    assert motion.init_rows(np.zeros(0, np.int64), np.zeros((0, 7)), np.zeros((0, 2)), 13).shape == (0, 13)
+
+
 def test_init_state_empty_and_bad_input():
     for model in MODELS:
         assert init_state(model, np.zeros((0, 7)), np.zeros((0, 2))).shape == (0, STATE_DIM[model])

@@ -23,7 +23,7 @@ from fusion_poly_ros.core.types import CLASSES
 
 __all__ = [
     "MODELS", "STATE_DIM", "MEAS_DIM", "YAW_INDEX", "OMEGA_EPS", "BETA_EPS",
-    "init_state", "predict", "measure", "to_output", "to_output_rows", "noise",
+    "init_state", "init_rows", "predict", "measure", "to_output", "to_output_rows", "noise",
     "kf_predict_cov", "kf_update", "wrap_angle",
 ]
 
@@ -296,6 +296,22 @@ def init_state(model: str, boxes: np.ndarray, velocity: np.ndarray) -> np.ndarra
     if velocity.shape != (len(boxes), 2):
         raise ValueError(f"velocity: expected shape ({len(boxes)}, 2), got {velocity.shape}")
     return m.init(boxes, velocity)
+
+
+def init_rows(models: np.ndarray, boxes: np.ndarray, velocity: np.ndarray, width: int) -> np.ndarray:
+    """`init_state` of rows of different models: models (N,) indices into MODELS, states (N, width) padded with
+    zeros past each model's dimension (width at least the largest). The same values as `init_state` per model:
+    the box, the velocity (CV, CA) or the speed (heading models), the wrapped yaw; zeros elsewhere."""
+    models, boxes = np.asarray(models), np.asarray(boxes, dtype=np.float64)
+    velocity = np.asarray(velocity, dtype=np.float64)
+    X = np.zeros((len(boxes), width))
+    X[:, :6] = boxes[:, :6]
+    linear = _LINEAR[models]
+    X[linear, 6:8] = velocity[linear]
+    heading = velocity[~linear]
+    X[~linear, 6] = np.hypot(heading[:, 0], heading[:, 1])
+    X[np.arange(len(boxes)), _YAW_COLUMNS[models]] = wrap_angle(boxes[:, 6])
+    return X
 
 
 def predict(model: str, X: np.ndarray, dt) -> tuple[np.ndarray, np.ndarray]:

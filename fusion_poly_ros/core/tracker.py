@@ -346,15 +346,13 @@ class FusionPolyTracker:
         if not n:
             return
         new = TrackState(
-            id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(), X=np.zeros((n, DMAX)),
+            id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(),
+            X=motion.init_rows(self._class_model[dets.label], dets.boxes, dets.velocity, DMAX),
             P=np.zeros((n, DMAX, DMAX)), score=self.life.birth_score(dets.score, s2d, dets.label, covered),
             score_sum=np.zeros(n), n_records=np.zeros(n), hits=np.ones(n, np.int64),
             miss=np.zeros(n, np.int64), age=np.zeros(n, np.int64), kind=np.full(n, UpdateKind.BIRTH, np.int8),
             out_score=np.zeros(n), out_velocity=dets.velocity.copy(), covered=covered.copy())
         self.next_id += n
-        for model, sel in self._groups_of(dets.label):
-            d = motion.STATE_DIM[model]
-            new.X[sel, :d] = motion.init_state(model, dets.boxes[sel], dets.velocity[sel])
         new.P[:, np.arange(DMAX), np.arange(DMAX)] = self._p0[dets.label]
         raw = self.cfg.official.raw_birth_score
         new.out_score = dets.score.copy() if raw else new.score.copy()
@@ -391,12 +389,6 @@ class FusionPolyTracker:
         """Boxes (n, 7) and velocities (n, 2) of tracks `idx`."""
         tr = self.tracks
         return motion.to_output_rows(self._class_model[tr.label[idx]], tr.X[idx])
-
-    def _groups_of(self, labels: np.ndarray):
-        """(model name, positions into `labels`) per motion model of those classes."""
-        models = self._class_model[labels]
-        for mi in np.unique(models):
-            yield motion.MODELS[mi], np.flatnonzero(models == mi)
 
     def _noise_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per class, of its motion model: the diagonals of Q (C, DMAX), R (C, 9) and P0 (C, DMAX), zero past

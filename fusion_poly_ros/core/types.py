@@ -31,6 +31,15 @@ def _f64(a, cols: int | None) -> np.ndarray:
     return arr.reshape(-1, cols)
 
 
+def _unchecked(cls, **fields):
+    """An instance of the frozen dataclass `cls` with `fields` set as given (no __post_init__): for fields
+    taken from valid instances, such as the rows of one."""
+    out = object.__new__(cls)
+    for name, value in fields.items():
+        object.__setattr__(out, name, value)
+    return out
+
+
 @dataclass(frozen=True)
 class Detections3D:
     """N 3D boxes in the world frame: [x, y, z, w, l, h, yaw]; l is along the heading."""
@@ -60,6 +69,10 @@ class Detections3D:
         return cls(np.zeros((0, 7)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
 
     def subset(self, idx) -> "Detections3D":
+        """The rows `idx` (a mask, indices or a slice)."""
+        if isinstance(idx, np.ndarray) and idx.ndim == 1:      # rows of valid arrays: valid, not checked again
+            return _unchecked(Detections3D, boxes=self.boxes[idx], velocity=self.velocity[idx],
+                              score=self.score[idx], label=self.label[idx])
         return Detections3D(self.boxes[idx], self.velocity[idx], self.score[idx], self.label[idx])
 
 
@@ -88,6 +101,9 @@ class Detections2D:
         return cls(np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64))
 
     def subset(self, idx) -> "Detections2D":
+        """The rows `idx` (a mask, indices or a slice)."""
+        if isinstance(idx, np.ndarray) and idx.ndim == 1:      # as Detections3D.subset
+            return _unchecked(Detections2D, boxes=self.boxes[idx], score=self.score[idx], label=self.label[idx])
         return Detections2D(self.boxes[idx], self.score[idx], self.label[idx])
 
 

@@ -41,7 +41,6 @@ setup(
         # the upper bounds keep the tested release lines so that no newer release drags numpy 2 in.
         "numpy>=1.26,<2",
         "scipy>=1.11,<1.18",
-        "shapely>=2.0,<2.2",
         "pyyaml>=6.0",
         "rosbags>=0.11.9,<0.12",
         "mcap>=1.6,<2",
@@ -53,7 +52,8 @@ setup(
     ],
     extras_require={
         "ros": ROS_REQUIRES,
-        "test": ["pytest>=8", "hypothesis>=6"],
+        # shapely: the exact polygon reference of the compiled BEV intersection and the projection tests
+        "test": ["pytest>=8", "hypothesis>=6", "shapely>=2.0,<2.2"],
         "eval": [
             "nuscenes-devkit==1.2.0",
             "motmetrics==1.4.0",

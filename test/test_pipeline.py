@@ -127,6 +127,34 @@ def test_flush_processes_ticks_still_waiting_for_their_pose_and_counts_the_missi
     assert pipe.drop_counts()["tick.no_pose"] == 1
 
 
+def test_each_tick_builder_drop_is_reported_once_when_it_happens():
+    """A tick without pose, then a good one, then a tick whose camera has no CameraInfo: each drop reported at its
+    own tick under its dotted key, nothing at the good tick."""
+    reports = []
+    pipe = Pipeline(default_config(), PipelineSettings(cameras=("CAM_FRONT",), max_latency=0.3),
+                    report=lambda key, text, error: reports.append(key))
+    pipe.odometry(pose(9.0, 0.0), now=9.0)
+    pipe.lidar(ego_lidar(10.05), now=10.06)
+    pipe.flush()
+    assert reports == ["tick.no_pose"]
+    pipe.odometry(pose(10.1, 0.0), now=10.1)
+    pipe.odometry(pose(10.3, 0.0), now=10.3)
+    assert len(pipe.lidar(ego_lidar(10.2), now=10.2) + pipe.flush()) == 1 and reports == ["tick.no_pose"]
+    pipe.odometry(pose(10.6, 0.0), now=10.6)
+    pipe.camera("CAM_FRONT", ma_decoded2d(10.44), now=10.45)
+    pipe.lidar(ego_lidar(10.45), now=10.46)
+    pipe.flush()
+    assert reports == ["tick.no_pose", "tick.no_camera_info.CAM_FRONT"]
+    assert pipe.drop_counts()["tick.no_pose"] == 1 and pipe.drop_counts()["tick.no_camera_info.CAM_FRONT"] == 1
+
+
+def ma_decoded2d(stamp: float):
+    from fusion_poly_ros.core.types import Detections2D
+    from msg_adapters.detections import Decoded2D
+    return Decoded2D(Detections2D(np.array([[1.0, 2.0, 30.0, 40.0]]), np.array([0.8]),
+                                  np.array([CLASS_INDEX["car"]])), stamp, "CAM_FRONT")
+
+
 def test_the_ledger_uses_dotted_keys_for_every_kind_of_drop(tmp_path):
     types = rosbags_types()
     good = node_bag.messages()

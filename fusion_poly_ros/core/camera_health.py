@@ -344,7 +344,9 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     it)."""
     if not boxes.shape[1] or not len(cameras):
         return [Pairs.empty() for _ in cameras]
-    size = camera_arrays(cameras)[2]
+    arrays = camera_arrays(cameras)
+    K, size = arrays[0], arrays[2]
+    arrays += (np.linalg.inv(K),)                       # K, T, size and K's inverse of every camera
     cut = valid & _touches_border(proj, size[:, None])
     valid = valid & ~cut
     expected = valid.sum(axis=1)
@@ -356,7 +358,7 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
     d2 = concat_dets([cam.dets for cam in cameras])
     real = dets.keep | dets.cut
     matches = _match(shifted, valid, labels, d2, dets.keep[real], s)
-    out = _matched_pairs(cameras, boxes, d2, matches, expected, mine, s)
+    out = _matched_pairs(arrays, boxes, d2, matches, expected, mine, s)
     if not s.border_pairs:
         return out
     edge = _match(shifted, cut, labels, d2, dets.cut[real], s)
@@ -364,7 +366,7 @@ def camera_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, labels: np.nd
         return out
     return [p._replace(u=np.vstack([p.u, e.u]), v=np.vstack([p.v, e.v]), noise=np.r_[p.noise, e.noise],
                        rows=np.r_[p.rows, e.rows])
-            for p, e in zip(out, _edge_pairs(cameras, proj, candidates, d2, edge, s))]
+            for p, e in zip(out, _edge_pairs(arrays, proj, candidates, d2, edge, s))]
 
 
 def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: CameraDetections, usable: np.ndarray,
@@ -375,22 +377,23 @@ def _match(box2d: np.ndarray, valid: np.ndarray, labels: np.ndarray, d2: CameraD
     return match_image_boxes(box2d, valid, labels, np.full(len(labels), limit), d2, np.where(usable, limit, -1.0))
 
 
-def _edge_pairs(cameras: Sequence[CameraView], proj: np.ndarray, candidates: np.ndarray, d2: CameraDetections,
+def _edge_pairs(arrays: tuple[np.ndarray, ...], proj: np.ndarray, candidates: np.ndarray, d2: CameraDetections,
                 matches: tuple[np.ndarray, np.ndarray, np.ndarray], s: HealthSettings) -> list[Pairs]:
     """Pairs of projections (C, N, 4, with the candidate corrections) and detections cut by the image border,
     through the bounds the border cuts in neither (`edge_points`): a small rotation moves those as it moves a
-    centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse."""
-    K, _, size = camera_arrays(cameras)
+    centre. The projection's ray is turned back to the stated camera frame by the candidate's inverse. `arrays`:
+    the cameras' K, world_to_cam, size (projection.camera_arrays) and K's inverse."""
+    K, _, size, K_inv = arrays
     rows, cols, cam = matches
     b = d2.boxes[d2.start[cam] + cols]
     pa, pb, ok = edge_points(proj[cam, rows], b, size[cam])
-    Kinv = np.linalg.inv(K)[cam]
+    Kinv = K_inv[cam]
     u = np.einsum("nj,nji->ni", _rays_rows(pa, Kinv), candidates[cam])                # ray @ C: C^T ray
     extent = np.sqrt((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))
     noise = (s.noise_px + s.noise_rel * extent) / K[cam, 0, 0]
     v = _rays_rows(pb, Kinv)
     return [Pairs(u[sel], v[sel], noise[sel], rows[sel], 0, 0, np.zeros((0, 2)))
-            for sel in (ok & (cam == k) for k in range(len(cameras)))]
+            for sel in (ok & (cam == k) for k in range(len(K)))]
 
 
 def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 2.0
@@ -407,19 +410,19 @@ def edge_points(a: np.ndarray, b: np.ndarray, size: np.ndarray, margin: float = 
     return point(a), point(b), ~(low & high).any(axis=1)
 
 
-def _matched_pairs(cameras: Sequence[CameraView], boxes: np.ndarray, d2: CameraDetections,
+def _matched_pairs(arrays: tuple[np.ndarray, ...], boxes: np.ndarray, d2: CameraDetections,
                    matches: tuple[np.ndarray, np.ndarray, np.ndarray], expected: np.ndarray, votes: list[np.ndarray],
                    s: HealthSettings) -> list[Pairs]:
     """The Pairs of every camera's matches (rows, cols, cameras; the cameras' detections `d2` concatenated):
     rays through the centres of the box's stated projection and of the detection, and the pair's noise; pairs
-    with a corner behind the camera are left out."""
+    with a corner behind the camera are left out. `arrays` as in `_edge_pairs`."""
     rows, cols, cam = matches
-    K, T, _ = camera_arrays(cameras)
+    K, T, _, K_inv = arrays
     b = boxes[cam, rows]
     u, v, noise, ok = matched_rays_kernel(b, np.cos(b[:, 6]), np.sin(b[:, 6]), d2.boxes[d2.start[cam] + cols], cam,
-                                          K, T, np.linalg.inv(K), float(s.noise_px), float(s.noise_rel))
+                                          K, T, K_inv, float(s.noise_px), float(s.noise_rel))
     out = []
-    for k in range(len(cameras)):
+    for k in range(len(K)):
         mine = cam == k
         if not mine.any():
             out.append(Pairs.empty(int(expected[k]), votes[k]))

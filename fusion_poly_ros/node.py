@@ -32,7 +32,8 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.exceptions import InvalidHandle  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -56,8 +57,8 @@ from fusion_poly_ros.bags.layout import GT_TOPIC, SAMPLE_TOKEN_TOPIC  # noqa: E4
 from fusion_poly_ros.core.config import ConfigError  # noqa: E402
 from fusion_poly_ros.core.types import Tracks  # noqa: E402
 from fusion_poly_ros.intake import IntakeQueue, Queued  # noqa: E402
-from fusion_poly_ros.node_diagnostics import (ERROR, WARN, LatencyWindow, LogThrottle, RateMeter,  # noqa: E402
-                                              StatusEntry, camera_statuses, drop_status, flatten_counts, fmt,
+from fusion_poly_ros.node_diagnostics import (ERROR, WARN, LatencyWindow, LogThrottle, Periodic,  # noqa: E402
+                                              RateMeter, StatusEntry, camera_statuses, drop_status, flatten_counts, fmt,
                                               input_status, tick_status)
 from fusion_poly_ros.node_guard import (ERROR as LOG_ERROR, INFO as LOG_INFO, WARN as LOG_WARN,  # noqa: E402
                                         TickWatch, log_safely)
@@ -81,7 +82,9 @@ Handler = Callable[[Any, float, float], list[TrackedTick]]
 class FusionPolyNode(Node):
     """rclpy node running Fusion-Poly over separate LiDAR and per-camera detection topics."""
 
-    def __init__(self, **node_kwargs: Any) -> None:
+    def __init__(self, diagnostics_thread: bool = False, **node_kwargs: Any) -> None:
+        """`diagnostics_thread`: publish /diagnostics from a thread of its own instead of an executor timer (for
+        a single-threaded executor, so that they keep coming while a tick runs)."""
         super().__init__(node_kwargs.pop("node_name", NODE_NAME), **node_kwargs)
         self.settings = self._declare_settings()
         s = self.settings
@@ -100,7 +103,8 @@ class FusionPolyNode(Node):
         self._last_entries: list[StatusEntry] = []
         self._overruns_reported = 0
         self.intake = IntakeQueue()
-        self._create_io()
+        self._diagnostics_thread: Periodic | None = None
+        self._create_io(diagnostics_thread)
         self.get_logger().info(
             f"tracking {len(s.cameras)} cameras ({', '.join(s.cameras)}), config {self.pipeline.tracker.cfg.source}, "
             f"sync_tolerance {s.sync_tolerance} s, max_latency {s.max_latency} s")
@@ -122,12 +126,13 @@ class FusionPolyNode(Node):
         return settings_from_values(values, extrinsics)
 
     # ------------------------------------------------------------------ subscriptions and publishers
-    def _create_io(self) -> None:
+    def _create_io(self, diagnostics_thread: bool) -> None:
         s = self.settings
         inputs = _qos(s.input_reliability, "volatile", s.input_depth)
         latched = _qos("reliable", "transient_local", CALIBRATION_DEPTH)
-        # _pump again after it stopped at its time budget with work left (or after an exception)
-        self._wake = self.create_guard_condition(self._guard("intake", self._pump))
+        # _pump again, as an executor task, after it stopped at its time budget with work left (or an exception)
+        self._pump_again = self._guard("intake", self._pump_task)
+        self._pump_pending = False
         self._takers: list[tuple[Any, Callable[..., None], int]] = []    # (subscription, intake, depth)
         det3d_type, det2d_type = self._detection_types()
         self._subscribe(det3d_type, s.topics["detections_3d"], inputs, "lidar", self._on_lidar, sweep=True)
@@ -155,9 +160,12 @@ class FusionPolyNode(Node):
             self._subscribe(msg_type, topic, inputs, "", None, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(s.poll_period, self._guard("timer", self._on_timer), clock=steady)
-        # its own callback group: with a multi-threaded executor /diagnostics keeps coming while a tick runs
-        self.create_timer(s.diagnostics_period, self._guard("diagnostics", self.publish_diagnostics, busy=False),
-                          clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
+        diagnostics = self._guard("diagnostics", self.publish_diagnostics, busy=False)
+        if diagnostics_thread:
+            self._diagnostics_thread = Periodic(s.diagnostics_period, diagnostics, "diagnostics")
+        else:       # its own callback group: with a multi-threaded executor they keep coming while a tick runs
+            self.create_timer(s.diagnostics_period, diagnostics, clock=steady,
+                              callback_group=MutuallyExclusiveCallbackGroup())
 
     def _detection_types(self) -> tuple[type, type]:
         """Message types of the 3D and 2D detection subscriptions (the input_format parameter)."""
@@ -295,10 +303,17 @@ class FusionPolyNode(Node):
                 self._wake_up()
 
     def _wake_up(self) -> None:
-        try:
-            self._wake.trigger()
-        except InvalidHandle:               # destroyed while shutting down
-            pass
+        """Have the executor pump again once it has served what is ready (not at all without an executor:
+        then the next callback or the poll timer pumps)."""
+        executor = self.executor
+        if self._pump_pending or executor is None or not self.context.ok():
+            return
+        self._pump_pending = True
+        executor.create_task(self._pump_again)
+
+    def _pump_task(self) -> None:
+        self._pump_pending = False
+        self._pump()
 
     def _on_timer(self) -> None:
         if len(self.intake):
@@ -438,6 +453,12 @@ class FusionPolyNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def destroy_node(self) -> None:
+        """Stop the diagnostics thread (if any), then destroy the node."""
+        if self._diagnostics_thread is not None:
+            self._diagnostics_thread.stop()
+        super().destroy_node()
+
 
 def _qos(reliability: str, durability: str, depth: int) -> Any:
     return QoSProfile(
@@ -463,9 +484,9 @@ def main(args: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    node, executor = None, MultiThreadedExecutor(num_threads=2)
+    node, executor = None, EventsExecutor()
     try:
-        node = FusionPolyNode()
+        node = FusionPolyNode(diagnostics_thread=True)
         executor.add_node(node)
         freeze_startup_objects()
         while not stop.is_set() and rclpy.ok():

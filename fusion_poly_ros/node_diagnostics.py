@@ -3,9 +3,11 @@ tick latency percentiles and per-reason log throttling."""
 from __future__ import annotations
 
 import math
+import threading
+import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 OK, WARN, ERROR = 0, 1, 2
 
@@ -154,3 +156,27 @@ def camera_statuses(prefix: str, health: Mapping[str, Mapping[str, Any]]) -> lis
             "correction_deg": fmt(float(h["correction_deg"])), "pairs": fmt(int(h["pairs"])),
             "match_rate": fmt(float(h["match_rate"]))}))
     return out
+
+
+class Periodic:
+    """Calls `fn()` every `period` s (monotonic clock) in a daemon thread of its own, from start until stop();
+    a call that overran its period is followed by the next one at once, then the schedule goes on from there."""
+
+    def __init__(self, period: float, fn: Callable[[], None], name: str) -> None:
+        self.period = float(period)
+        self._fn = fn
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        due = time.monotonic() + self.period
+        while not self._stop.wait(max(0.0, due - time.monotonic())):
+            self._fn()
+            due = max(due + self.period, time.monotonic())
+
+    def stop(self) -> None:
+        """Stop, and wait for a running call to finish (unless called from that call)."""
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join()

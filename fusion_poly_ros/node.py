@@ -35,6 +35,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.exceptions import InvalidHandle  # noqa: E402
+from rclpy.impl.implementation_singleton import rclpy_implementation  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -70,6 +71,8 @@ CALIBRATION_DEPTH = 5           # history of the camera_info and extrinsics subs
 STOP_POLL = 0.1                 # s: the spin loop looks at the stop flag at least this often
 
 
+RCLError = rclpy_implementation.RCLError
+
 # what rclpy reads to decide that a subscription callback takes (message, message info)
 _WITH_INFO = inspect.Signature([inspect.Parameter(name, inspect.Parameter.POSITIONAL_OR_KEYWORD)
                                 for name in ("msg", "info")])
@@ -103,6 +106,7 @@ class FusionPolyNode(Node):
         self._last_entries: list[StatusEntry] = []
         self._overruns_reported = 0
         self.intake = IntakeQueue()
+        self.pump_budget = s.poll_period          # s of queued work per pump before the executor serves again
         self._diagnostics_thread: Periodic | None = None
         self._create_io(diagnostics_thread)
         self.get_logger().info(
@@ -182,7 +186,8 @@ class FusionPolyNode(Node):
         `source` (at most `depth` waiting, default qos.input_depth; no handler: count only); `sweep`: the pump
         takes this topic's waiting messages (the streams: detections and odometry). The subscription's
         callback is `(msg, info=None)`: rclpy passes the message info (the DDS reception time) since its
-        signature says `info` is required; a direct call (tests) may leave it out, and the arrival is then now."""
+        signature says `info` is required (its EventsExecutor as one `(msg, info)` tuple); a direct call (tests) may
+        leave it out, and the arrival is then now."""
         meter = self.meters.setdefault(self.resolve_topic_name(topic), RateMeter())
         depth = self.settings.input_depth if depth is None else depth
 
@@ -194,6 +199,8 @@ class FusionPolyNode(Node):
         guarded = self._guard(topic, lambda msg, info: (on_message(msg, info), self._pump()))
 
         def on_subscription(msg: Any, info: Any = None) -> None:
+            if info is None and type(msg) is tuple:     # rclpy's EventsExecutor passes take_message's (msg, info)
+                msg, info = msg
             guarded(msg, info)
 
         on_subscription.__signature__ = _WITH_INFO          # type: ignore[attr-defined]
@@ -229,8 +236,8 @@ class FusionPolyNode(Node):
             try:
                 fn(*args)
             except Exception as exc:  # noqa: BLE001 - the node must survive any input
-                if isinstance(exc, InvalidHandle) and not self.context.ok():
-                    return                  # an entity destroyed under a running callback: shutting down
+                if isinstance(exc, (InvalidHandle, RCLError)) and not self.context.ok():
+                    return                  # an entity destroyed or the context shut down under it: shutting down
                 try:
                     self._bad(f"internal_error.{where}", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}",
                               error=True)
@@ -288,9 +295,9 @@ class FusionPolyNode(Node):
     def _pump(self) -> None:
         """Take every message waiting in the streams' DDS queues, then process the queued ones in arrival order
         (whatever arrives meanwhile is later than all of them) until the intake is empty (then expire ticks by
-        the node clock) or about `poll_period` has passed; the executor then serves the subscriptions first and
-        the guard condition pumps again. Every input callback and the guard condition run this."""
-        end = time.perf_counter() + self.settings.poll_period
+        the node clock) or about `pump_budget` (`poll_period`) has passed; the executor then serves the
+        subscriptions first and a task pumps again. Every input callback and that task run this."""
+        end = time.perf_counter() + self.pump_budget
         try:
             self._take_waiting()
             while (item := self.intake.pop()) is not None:

@@ -1,6 +1,8 @@
 """The node's last line of defence: logging that cannot raise, a guard that cannot fail, the bag-only topics."""
 from __future__ import annotations
 
+import queue
+
 import numpy as np
 import pytest
 
@@ -139,6 +141,31 @@ def test_a_tick_over_budget_is_reported_on_diagnostics_while_it_runs_and_after(c
     assert level == b"\x01" and values["tick_overruns"] == "1" and values["tick_max_ms"] == "500.000"
     node.publish_diagnostics()                        # reported once: back to OK
     assert ticks_status()[0] == b"\x00"
+    node.destroy_node()
+
+
+def test_the_diagnostics_thread_publishes_while_a_callback_holds_the_node(context, monkeypatch):
+    # fusion_poly_node spins a single-threaded executor: /diagnostics come from a thread of their own
+    node = FusionPolyNode(diagnostics_thread=True, context=context, parameter_overrides=[
+        Parameter("cameras", value=["CAM_FRONT"]), Parameter("diagnostics_period", value=0.05)])
+    assert len(list(node.timers)) == 1                      # the poll timer only: no diagnostics timer
+    sent: queue.Queue = queue.Queue()
+    monkeypatch.setattr(node.diagnostics_pub, "publish", sent.put)
+    sent.get(timeout=20.0)                            # a first report with the node free: the counters
+    with node._busy:                                  # a callback holds the node: a long tick is running
+        node.watch.start()
+        sent.get(timeout=20.0)
+        during = sent.get(timeout=20.0)               # published after the tick started
+        node.watch.stop()
+    ticks = next(s for s in during.status if s.name.endswith(": ticks"))
+    assert float({kv.key: kv.value for kv in ticks.values}["tick_running_ms"]) > 0.0
+    node.destroy_node()
+    assert not node._diagnostics_thread._thread.is_alive()
+
+
+def test_without_the_thread_diagnostics_come_from_a_timer(context):
+    node = make_node(context)
+    assert len(list(node.timers)) == 2 and node._diagnostics_thread is None
     node.destroy_node()
 
 

@@ -18,6 +18,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
@@ -63,7 +64,15 @@ def make_node(context, **params) -> FusionPolyNode:
         Parameter(k, value=v) for k, v in params.items()])
 
 
-def test_waiting_messages_are_processed_in_arrival_order_not_subscription_order(context, monkeypatch):
+EXECUTORS = {"single_threaded": lambda ctx: SingleThreadedExecutor(context=ctx),
+             "events": lambda ctx: EventsExecutor(context=ctx)}     # the one fusion_poly_node spins
+
+
+@pytest.mark.parametrize("executor_kind", sorted(EXECUTORS))
+def test_waiting_messages_are_processed_in_arrival_order_not_subscription_order(context, monkeypatch,
+                                                                                executor_kind):
+    # the first callback's pump takes every other waiting message from DDS; the executor, told of 2N messages,
+    # then finds their queues empty: each message must still be processed exactly once
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import PointCloud2
     node = make_node(context)
@@ -89,10 +98,12 @@ def test_waiting_messages_are_processed_in_arrival_order_not_subscription_order(
     for stamp in STAMPS:
         lidar_pub.publish(encode_detections3d(car, stamp, "base_link", TYPES))
     assert lidar_pub.wait_for_all_acked(Duration(seconds=20.0))
-    executor = SingleThreadedExecutor(context=context)
+    executor = EXECUTORS[executor_kind](context)
     executor.add_node(node)
     deadline = time.monotonic() + 30.0
     while len(seen) < 2 * N and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    for _ in range(10):                      # the executor's own events for the messages the pump took
         executor.spin_once(timeout_sec=0.05)
     assert seen == [("odometry", s) for s in STAMPS] + [("lidar", s) for s in STAMPS]
     node.flush()
@@ -111,4 +122,32 @@ def test_a_source_queued_beyond_its_depth_loses_its_oldest_message_counted(conte
     assert node.drop_counts()["odometry.queue_overflow"] == 2 and len(node.intake) == 3
     node.process_queued()
     assert node.pipeline.poses._stamps == STAMPS[2:5] and len(node.intake) == 0
+    node.destroy_node()
+
+
+@pytest.mark.parametrize("executor_kind", sorted(EXECUTORS))
+def test_work_a_pump_left_at_its_time_budget_is_pumped_by_an_executor_task(context, executor_kind):
+    node = make_node(context, poll_period=600.0)        # the poll timer stays out of it
+    node.pump_budget = 0.0                              # every pump stops after one message
+    done: list[int] = []
+
+    def put(k: int) -> None:
+        node.intake.put("lidar", 10, Queued(k, 0.0, 0.0, lambda now, wall: done.append(k) or []))
+
+    for k in range(4):
+        put(k)
+    node._pump()
+    assert done == [0] and not node._pump_pending       # no executor: the next callback or poll timer pumps
+    executor = EXECUTORS[executor_kind](context)
+    executor.add_node(node)
+    node._pump()
+    assert done == [0, 1] and node._pump_pending        # work left: a task will pump again
+    node._pump()                                        # an input callback pumping meanwhile: still that one task
+    assert done == [0, 1, 2] and node._pump_pending
+    put(4)
+    deadline = time.monotonic() + 20.0
+    while (len(done) < 5 or node._pump_pending) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    assert done == [0, 1, 2, 3, 4] and len(node.intake) == 0 and not node._pump_pending
+    executor.shutdown()
     node.destroy_node()

@@ -108,7 +108,8 @@ def test_entry_point_rejects_bad_parameters_with_status_2():
     assert "buffer.max_latency: must be >= 0" in err and "Traceback" not in err
 
 
-def test_entry_point_stops_cleanly_on_sigint():
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_entry_point_stops_cleanly_on_sigint_and_sigterm(signum):
     proc = _node_process("--params-file", str(NODE_YAML), "-p", "diagnostics_period:=0.2")
     try:
         deadline = time.monotonic() + 60
@@ -116,7 +117,7 @@ def test_entry_point_stops_cleanly_on_sigint():
         while "tracking 6 cameras" not in line and time.monotonic() < deadline:
             line = proc.stderr.readline()
         assert "tracking 6 cameras" in line
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:

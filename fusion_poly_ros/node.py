@@ -483,10 +483,11 @@ def freeze_startup_objects() -> None:
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script `fusion_poly_node`: spin the node until Ctrl-C or SIGTERM, in two threads (inputs and ticks
-    in one, /diagnostics in the other). The signals only set a flag that the spin loop checks: rclpy's own
-    handlers shut the context down from another thread, which races with the executor building its next wait
-    set (an RCLError at exit, 1 run in ~15 under load)."""
+    """Console script `fusion_poly_node`: spin the node until Ctrl-C or SIGTERM with rclpy's EventsExecutor
+    (inputs and ticks; no wait set rebuilt at each wake-up), /diagnostics from a thread of their own. The signals
+    only set a flag that the spin loop checks: rclpy's own handlers shut the context down from another thread,
+    which raced with the multi-threaded executor this node used to spin building its next wait set (an RCLError
+    at exit, 1 run in ~15 under load)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):

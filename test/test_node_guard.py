@@ -152,13 +152,18 @@ def test_the_diagnostics_thread_publishes_while_a_callback_holds_the_node(contex
     sent: queue.Queue = queue.Queue()
     monkeypatch.setattr(node.diagnostics_pub, "publish", sent.put)
     sent.get(timeout=20.0)                            # a first report with the node free: the counters
+
+    def running_ms(msg) -> float:
+        ticks = next(s for s in msg.status if s.name.endswith(": ticks"))
+        return float({kv.key: kv.value for kv in ticks.values}["tick_running_ms"])
+
     with node._busy:                                  # a callback holds the node: a long tick is running
         node.watch.start()
-        sent.get(timeout=20.0)
-        during = sent.get(timeout=20.0)               # published after the tick started
+        reports = [sent.get(timeout=20.0)]
+        while running_ms(reports[-1]) == 0.0 and len(reports) < 100:     # those begun before the tick
+            reports.append(sent.get(timeout=20.0))
         node.watch.stop()
-    ticks = next(s for s in during.status if s.name.endswith(": ticks"))
-    assert float({kv.key: kv.value for kv in ticks.values}["tick_running_ms"]) > 0.0
+    assert running_ms(reports[-1]) > 0.0
     node.destroy_node()
     assert not node._diagnostics_thread._thread.is_alive()
 

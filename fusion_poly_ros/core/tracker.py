@@ -106,13 +106,15 @@ class FusionPolyTracker:
         dt = self._dt(tick)
         self._e = self._mid_frames(tick.sync, dt)
         self._timed("predict", self._predict, tick, dt, cameras)
+        posterior = None                # every track's output box and velocity after the tick's updates
         if tick.sync:
             self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
             if self._health_settings.enabled:
-                self._timed("health", self._observe_health, tick, raw_cameras)
+                posterior = self._track_output(np.arange(len(self.tracks)))
+                self._timed("health", self._observe_health, tick, raw_cameras, posterior[1])
         else:
             self._async(tick, cameras)
-        out = self._timed("lifecycle", self._finish, tick.sync)
+        out = self._timed("lifecycle", self._finish, tick.sync, posterior)
         self.last_stamp, self.last_output = tick.stamp, out
         return out
 
@@ -212,15 +214,14 @@ class FusionPolyTracker:
         integer = self.cfg.official.integer_pixels
         return refine(mix, box2d, camera, cameras, self.gaam, self.stats, integer_pixels=integer)
 
-    def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
+    def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...], velocity: np.ndarray) -> None:
         """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick, at the
-        raw 3D box that updated them: GAAM and the track state were pulled by the cameras' own extrinsics, so
-        they would make a wrong extrinsic look right."""
+        raw 3D box that updated them (`velocity`: every track's output velocity): GAAM and the track state were
+        pulled by the cameras' own extrinsics, so they would make a wrong extrinsic look right."""
         tr, n = self.tracks, len(self._lidar_box)
         lidar = (tr.kind[:n] == UpdateKind.MIX) | (tr.kind[:n] == UpdateKind.LIDAR)
         rows = np.flatnonzero(lidar & (tr.score[:n] >= self._health_settings.min_score))
-        _, vel = self._track_output(rows)
-        self.health.observe(cameras, self._lidar_box[rows], tr.label[rows], vel, tick.stamp, tr.id[rows])
+        self.health.observe(cameras, self._lidar_box[rows], tr.label[rows], velocity[rows], tick.stamp, tr.id[rows])
 
     def _filter_pure3d(self, fused) -> tuple[Detections3D, np.ndarray]:
         """Score filter (LiDAR-only thresholds for uncovered rows) and scale-NMS; rows and their coverage."""
@@ -345,34 +346,38 @@ class FusionPolyTracker:
         if not n:
             return
         new = TrackState(
-            id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(), X=np.zeros((n, DMAX)),
+            id=np.arange(self.next_id, self.next_id + n), label=dets.label.copy(),
+            X=motion.init_rows(self._class_model[dets.label], dets.boxes, dets.velocity, DMAX),
             P=np.zeros((n, DMAX, DMAX)), score=self.life.birth_score(dets.score, s2d, dets.label, covered),
             score_sum=np.zeros(n), n_records=np.zeros(n), hits=np.ones(n, np.int64),
             miss=np.zeros(n, np.int64), age=np.zeros(n, np.int64), kind=np.full(n, UpdateKind.BIRTH, np.int8),
             out_score=np.zeros(n), out_velocity=dets.velocity.copy(), covered=covered.copy())
         self.next_id += n
-        for model, sel in self._groups_of(dets.label):
-            d = motion.STATE_DIM[model]
-            new.X[sel, :d] = motion.init_state(model, dets.boxes[sel], dets.velocity[sel])
         new.P[:, np.arange(DMAX), np.arange(DMAX)] = self._p0[dets.label]
         raw = self.cfg.official.raw_birth_score
         new.out_score = dets.score.copy() if raw else new.score.copy()
         self.tracks.append(new)
 
     # ----------------------------------------------------------------- lifecycle and output
-    def _finish(self, sync: bool) -> Tracks:
+    def _finish(self, sync: bool, posterior: tuple[np.ndarray, np.ndarray] | None = None) -> Tracks:
+        """Records, deletion and the reported tracks; `posterior`: every track's output (boxes, velocities) if
+        already computed (`_track_output`, elementwise: the same values as of the reported rows alone)."""
         tr = self.tracks
         born = tr.kind == UpdateKind.BIRTH
         w = 1.0 + self._e if sync else self._e         # the online average, weighted by time (fate.py)
         tr.score_sum += w * tr.score
         tr.n_records += w
         dead = self.life.dead(tr.score_sum, tr.n_records, tr.miss, tr.hits, tr.label, tr.covered) & ~born
+        alive = np.flatnonzero(~dead)
         if dead.any():
             self.stats["tracks_ended"] += int(dead.sum())
-            tr.keep(~dead)
+            tr.keep(alive)
         confirmed = tr.hits >= self.life.min_hit[tr.label]
         report = np.flatnonzero(confirmed & (tr.miss <= self.cfg.fate.punish_num))
-        boxes, vel = self._track_output(report)
+        if posterior is None:
+            boxes, vel = self._track_output(report)
+        else:
+            boxes, vel = posterior[0][alive[report]], posterior[1][alive[report]]
         born = tr.kind[report] == UpdateKind.BIRTH
         vel[born] = tr.out_velocity[report[born]]
         score = np.where(born, tr.out_score[report], tr.score[report])
@@ -384,12 +389,6 @@ class FusionPolyTracker:
         """Boxes (n, 7) and velocities (n, 2) of tracks `idx`."""
         tr = self.tracks
         return motion.to_output_rows(self._class_model[tr.label[idx]], tr.X[idx])
-
-    def _groups_of(self, labels: np.ndarray):
-        """(model name, positions into `labels`) per motion model of those classes."""
-        models = self._class_model[labels]
-        for mi in np.unique(models):
-            yield motion.MODELS[mi], np.flatnonzero(models == mi)
 
     def _noise_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per class, of its motion model: the diagonals of Q (C, DMAX), R (C, 9) and P0 (C, DMAX), zero past

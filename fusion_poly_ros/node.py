@@ -356,8 +356,8 @@ class FusionPolyNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _publish(self, done: list[TrackedTick]) -> None:
-        if done:
-            self._log_camera_states()
+        """Publish each tick's tracks, then run the tracker's deferred work (camera health's observation: off
+        the latency path) and log the camera states that changed."""
         for t in done:
             stamp, tracks = t.tick.stamp, t.tracks
             self.tracks_pub.publish(encode_tracks(tracks, stamp, self.settings.world_frame, self.types, self.classes))
@@ -367,6 +367,9 @@ class FusionPolyNode(Node):
                 self.vision_pub.publish(encode_tracks_detection3d_array(tracks, stamp, self.settings.world_frame,
                                                                         self.types))
             self._publish_markers(tracks, stamp)
+        if done:
+            self.pipeline.settle()
+            self._log_camera_states()
 
     def _log_camera_states(self) -> None:
         """Log every camera-health state change once (ok / correcting / excluded)."""

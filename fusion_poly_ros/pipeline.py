@@ -224,12 +224,22 @@ class Pipeline:
         try:
             tracks = self.tracker.step(tick)
         except Exception as exc:  # noqa: BLE001 - keep running; the state may be inconsistent, so reset it
-            self.drop("tracker_error", f"tracker step at {tick.stamp:.3f} failed ({exc}); tracker reset\n"
-                      f"{traceback.format_exc()}", error=True)
-            self._reset_tracker()
+            self._tracker_failed(f"tracker step at {tick.stamp:.3f}", exc)
             return None
         self.events["sync_ticks" if tick.sync else "async_ticks"] += 1
         return TrackedTick(tick, tracks, release_wall, self.events["tracker_resets"])
+
+    def settle(self) -> None:
+        """Run the tracker's work that may wait until the last tick's tracks are out (camera health's
+        observation; the next tick runs it otherwise). The node calls this after publishing."""
+        try:
+            self.tracker.settle()
+        except Exception as exc:  # noqa: BLE001 - as a failed step
+            self._tracker_failed("tracker settle", exc)
+
+    def _tracker_failed(self, what: str, exc: Exception) -> None:
+        self.drop("tracker_error", f"{what} failed ({exc}); tracker reset\n{traceback.format_exc()}", error=True)
+        self._reset_tracker()
 
     def _reset_tracker(self) -> None:
         self._tracker_stats.update(self.tracker.stats)

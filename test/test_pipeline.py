@@ -178,6 +178,15 @@ def test_a_tracker_failure_is_counted_and_resets_the_tracker():
     assert pipe.drops["tracker_error"] == 1 and pipe.events["tracker_resets"] == 1 and resets == [1]
 
 
+def test_a_failure_of_the_deferred_health_observation_is_counted_as_a_tracker_failure():
+    pipe = Pipeline(default_config(), PipelineSettings(cameras=("CAM_FRONT",)))
+    pipe.tracker._observation = lambda: 1 / 0              # what step() leaves for settle()
+    pipe.settle()
+    assert pipe.drops["tracker_error"] == 1 and pipe.events["tracker_resets"] == 1
+    pipe.settle()                                          # nothing pending after the reset
+    assert pipe.drops["tracker_error"] == 1
+
+
 def test_the_config_resolver_finds_packaged_names_local_files_and_paths(tmp_path, monkeypatch):
     assert load_tracker_config("").source == default_config().source
     assert load_tracker_config(None).source == default_config().source

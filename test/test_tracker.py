@@ -156,6 +156,23 @@ def test_with_camera_update_verified_only_cameras_whose_pairs_back_them_feed_the
     assert updates[False] == [0, 2, 0, 2] and updates[True] == [0, 0, 0, 1]
 
 
+def test_a_sync_ticks_health_observation_waits_for_settle_and_changes_nothing():
+    """step leaves a sync tick's camera-health observation pending (the node publishes first, then settles);
+    a tracker settled after every step and one never settled (its next step and reads of `health` settle it)
+    give the same tracks and the same health."""
+    settled, lazy = FusionPolyTracker(default_config()), FusionPolyTracker(default_config())
+    for tick in _scene(with_async=True):
+        before = settled.timings["health"]
+        out, other = settled.step(tick), lazy.step(tick)
+        assert settled.timings["health"] == before                    # not observed during the step
+        settled.settle()
+        assert (settled.timings["health"] > before) == tick.sync           # every sync tick observes
+        np.testing.assert_array_equal(out.id, other.id)
+        np.testing.assert_array_equal(out.boxes, other.boxes)
+    assert str(settled.health.report()) == str(lazy.health.report())
+    assert settled.health.report()["CAM_FRONT"]["pairs"] > 0
+
+
 # ------------------------------------------------------------------ determinism and reset
 
 def test_two_runs_are_identical_and_reset_starts_over_with_fresh_ids():

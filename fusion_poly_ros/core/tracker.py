@@ -4,6 +4,8 @@ from __future__ import annotations
 import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
+from functools import partial
+from typing import Callable
 
 import numpy as np
 
@@ -86,7 +88,22 @@ class FusionPolyTracker:
         self.last_output = Tracks.empty()
         self.stats: Counter = Counter()
         self.timings: dict[str, float] = defaultdict(float)
-        self.health = CameraHealth(self._health_settings)
+        self._health = CameraHealth(self._health_settings)
+        self._observation: Callable[[], None] | None = None     # the last sync tick's, until settle()
+
+    @property
+    def health(self) -> CameraHealth:
+        """The camera-health estimator, with the last sync tick's observation in it."""
+        self.settle()
+        return self._health
+
+    def settle(self) -> None:
+        """Feed camera health the last sync tick's observation. `step` leaves it pending so that the tick's
+        tracks can go out first (the node publishes, then settles); the next step and any read of `health` settle
+        it anyway, so the results do not depend on when this runs."""
+        observation, self._observation = self._observation, None
+        if observation is not None:
+            self._timed("health", observation)
 
     # ----------------------------------------------------------------- public step
     def step(self, tick: Tick) -> Tracks:
@@ -111,7 +128,7 @@ class FusionPolyTracker:
             self._sync(tick, validate_3d(tick.dets3d, self.stats), cameras)
             if self._health_settings.enabled:
                 posterior = self._track_output(np.arange(len(self.tracks)))
-                self._timed("health", self._observe_health, tick, raw_cameras, posterior[1])
+                self._observation = self._health_observation(tick, raw_cameras, posterior[1])
         else:
             self._async(tick, cameras)
         out = self._timed("lifecycle", self._finish, tick.sync, posterior)
@@ -214,14 +231,17 @@ class FusionPolyTracker:
         integer = self.cfg.official.integer_pixels
         return refine(mix, box2d, camera, cameras, self.gaam, self.stats, integer_pixels=integer)
 
-    def _observe_health(self, tick: Tick, cameras: tuple[CameraView, ...], velocity: np.ndarray) -> None:
-        """Feed the camera-health estimator with the confident tracks that LiDAR updated at this tick, at the
-        raw 3D box that updated them (`velocity`: every track's output velocity): GAAM and the track state were
-        pulled by the cameras' own extrinsics, so they would make a wrong extrinsic look right."""
+    def _health_observation(self, tick: Tick, cameras: tuple[CameraView, ...],
+                            velocity: np.ndarray) -> Callable[[], None]:
+        """The camera-health observation of this tick, its inputs copied now: the confident tracks that LiDAR
+        updated at this tick, at the raw 3D box that updated them (`velocity`: every track's output velocity);
+        GAAM and the track state were pulled by the cameras' own extrinsics, so they would make a wrong extrinsic
+        look right."""
         tr, n = self.tracks, len(self._lidar_box)
         lidar = (tr.kind[:n] == UpdateKind.MIX) | (tr.kind[:n] == UpdateKind.LIDAR)
         rows = np.flatnonzero(lidar & (tr.score[:n] >= self._health_settings.min_score))
-        self.health.observe(cameras, self._lidar_box[rows], tr.label[rows], velocity[rows], tick.stamp, tr.id[rows])
+        return partial(self._health.observe, cameras, self._lidar_box[rows], tr.label[rows], velocity[rows],
+                       tick.stamp, tr.id[rows])
 
     def _filter_pure3d(self, fused) -> tuple[Detections3D, np.ndarray]:
         """Score filter (LiDAR-only thresholds for uncovered rows) and scale-NMS; rows and their coverage."""

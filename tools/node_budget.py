@@ -1,7 +1,8 @@
 """The node's compute budget without DDS: the stream of `fusion-poly bench --node` (20 Hz LiDAR, 6 cameras at
 12 Hz, 100 Hz odometry, nuScenes density) deserialised, decoded and fed to the node's Pipeline in send order,
 on one pinned core. Prints the CPU the node would need per second of input (decoding and the pipeline), the
-ticks by kind, the pipeline's CPU per tick and the tracker's stages as CPU ms per tick. A rate factor f is sustainable
+ticks by kind, the pipeline's CPU per tick until its tracks are out (then, as the node, the settle of camera
+health's observation) and the tracker's stages as CPU ms per tick. A rate factor f is sustainable
 only if f times the CPU per second of input stays well below 1 s.
 
 usage: python tools/node_budget.py [--config C] [--seconds S] [--cpu N] [--warmup TICKS] [--pose-history S]
@@ -63,23 +64,28 @@ def main() -> None:
     decode = {"odometry": decode_odometry, "lidar": decode_detections3d, "camera": decode_detections2d}
     feed = {"odometry": lambda d, m: pipeline.odometry(d, m.at), "lidar": lambda d, m: pipeline.lidar(d, m.at),
             "camera": lambda d, m: pipeline.camera(m.source, d, m.at)}
-    cpu, kinds, per_tick, stages0 = Counter(), Counter(), [], None
+    cpu, kinds, per_tick, per_settle, stages0 = Counter(), Counter(), [], [], None
+    settle = getattr(pipeline, "settle", None)          # None: a pipeline that observes camera health in its step
     for m in stream.messages:
         kind = "odometry" if m.topic == topics.EGO_POSE else "lidar" if m.source == LIDAR else "camera"
         t0 = time.process_time()
         decoded = decode[kind](types.deserialize(m.data, ROS_TYPES[kind]))
         t1 = time.process_time()
         done = feed[kind](decoded, m)
-        spent = time.process_time() - t1
+        t2 = time.process_time()
+        if done and settle is not None:         # as the node: after the tick's tracks are published
+            settle()
+        spent, settled = t2 - t1, time.process_time() - t2
         if sum(kinds.values()) < opts.warmup:
             kinds.update("sync" if t.tick.sync else "async" for t in done)
             stages0 = dict(pipeline.tracker_timings()) if done else stages0
             continue
         cpu[f"decode {kind}"] += t1 - t0
-        cpu["pipeline"] += spent
+        cpu["pipeline"] += spent + settled
         kinds.update("sync" if t.tick.sync else "async" for t in done)
         if done:
             per_tick.append(1e3 * spent / len(done))
+            per_settle.append(1e3 * settled)
     ticks = sum(kinds.values()) - opts.warmup
     span = opts.seconds * ticks / max(sum(kinds.values()), 1)           # stream seconds after the warm-up
     a = np.array(per_tick)
@@ -88,8 +94,9 @@ def main() -> None:
           f"(kinds over the whole stream: {dict(kinds)})")
     print(f"  CPU per second of input: {sum(cpu.values()) / span:.2f} s ("
           + ", ".join(f"{k} {v / span:.3f}" for k, v in sorted(cpu.items())) + ")")
-    print(f"  pipeline CPU per tick (ms): median {np.median(a):.1f}, p90 {np.percentile(a, 90):.1f}, "
-          f"p99 {np.percentile(a, 99):.1f}, max {a.max():.1f}")
+    print(f"  pipeline CPU per tick until its tracks are out (ms): median {np.median(a):.1f}, p90 "
+          f"{np.percentile(a, 90):.1f}, p99 {np.percentile(a, 99):.1f}, max {a.max():.1f}; then settle (camera "
+          f"health's observation) mean {np.mean(per_settle):.2f}, p99 {np.percentile(per_settle, 99):.2f}")
     stages = {k: (v - (stages0 or {}).get(k, 0.0)) / ticks for k, v in pipeline.tracker_timings().items()}
     print("  stages (CPU ms per tick): " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
 

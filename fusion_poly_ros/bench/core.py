@@ -104,6 +104,13 @@ def _run_untimed(tracker: FusionPolyTracker, stream, n: int, bar) -> None:
         bar.update()
 
 
+def _step_and_settle(tracker: FusionPolyTracker, tick) -> None:
+    """A tick's whole work, as the node does it before its next input: the step, then the camera-health
+    observation the step leaves pending (timed with the tick, not with the next one)."""
+    tracker.step(tick)
+    tracker.settle()
+
+
 def _run_timed(tracker: FusionPolyTracker, stream, n: int, bar, profiler=None) -> tuple[_Samples, dict]:
     samples = _Samples([], [], [], {k: [] for k in STAGES})
     inputs: dict[str, list] = {"dets3d": [], "dets2d": [], "tracks": []}
@@ -113,9 +120,9 @@ def _run_timed(tracker: FusionPolyTracker, stream, n: int, bar, profiler=None) -
         before = {k: timings.get(k, 0.0) for k in STAGES}
         c0, t0 = time.thread_time(), time.perf_counter()
         if profiler:
-            profiler.runcall(tracker.step, tick)
+            profiler.runcall(_step_and_settle, tracker, tick)
         else:
-            tracker.step(tick)
+            _step_and_settle(tracker, tick)
         wall, cpu = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
         samples.sync.append(tick.sync)
         samples.wall.append(wall)

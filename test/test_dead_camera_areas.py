@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from fusion_poly_ros.core.projection import project_boxes
+from fusion_poly_ros.nuscenes.geometry import record_boxes
 
 SPEC = importlib.util.spec_from_file_location("dead_camera_areas", Path(__file__).resolve().parents[1] / "tools" /
                                               "dead_camera_areas.py")
@@ -40,9 +41,10 @@ def test_a_box_only_the_dead_camera_sees_is_exclusive_one_both_see_is_overlap():
     np.testing.assert_array_equal(dca.areas(valid, 0), [0, 2, 1, 2])     # front dead
 
 
-def test_submission_boxes_take_the_yaw_of_the_rotation_quaternion():
+def test_record_boxes_of_submission_rows_take_the_yaw_of_the_rotation_quaternion():
+    """The tool places submission rows by nuscenes.geometry.record_boxes."""
     yaw = 0.7
     row = {"translation": [1.0, 2.0, 3.0], "size": [2.0, 4.0, 1.5],
            "rotation": [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]}
-    np.testing.assert_allclose(dca.submission_boxes([row]), [[1.0, 2.0, 3.0, 2.0, 4.0, 1.5, yaw]])
-    assert dca.submission_boxes([]).shape == (0, 7)
+    np.testing.assert_allclose(record_boxes([row]), [[1.0, 2.0, 3.0, 2.0, 4.0, 1.5, yaw]])
+    assert record_boxes([]).shape == (0, 7)

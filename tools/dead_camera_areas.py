@@ -21,6 +21,7 @@ import numpy as np
 
 from fusion_poly_ros.core.projection import project_boxes
 from fusion_poly_ros.core.types import CLASSES
+from fusion_poly_ros.nuscenes.geometry import record_boxes
 from fusion_poly_ros.nuscenes.tables import load_tables as load_nuscenes
 from fusion_poly_ros.tracking_eval.data import RawBoxes, load_tables
 from fusion_poly_ros.tracking_eval.engine import evaluate_arrays
@@ -35,12 +36,6 @@ def areas(valid: np.ndarray, dead: int) -> np.ndarray:
     in_dead = valid[dead]
     in_live = np.delete(valid, dead, axis=0).any(axis=0)
     return np.where(in_dead, np.where(in_live, 1, 0), 2)
-
-
-def submission_boxes(rows: list[dict]) -> np.ndarray:
-    """(N, 7) [x, y, z, w, l, h, yaw] of submission boxes (rotation: a yaw quaternion w, x, y, z)."""
-    return np.array([[*r["translation"], *r["size"], 2.0 * np.arctan2(r["rotation"][3], r["rotation"][0])]
-                     for r in rows], dtype=np.float64).reshape(-1, 7)
 
 
 class Keyframes:
@@ -100,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = []
     for path in args.results:
         results = json.loads(Path(path).read_text())["results"]
-        pred_area = {t: kfs.area_of(t, submission_boxes(rows)).tolist() for t, rows in results.items()
+        pred_area = {t: kfs.area_of(t, record_boxes(rows)).tolist() for t, rows in results.items()
                      if rows and t in kfs.keyframe}
         runs.append((path, results, pred_area))
     print("| area | submission | AMOTA | " + " | ".join(CLASSES) + " |")

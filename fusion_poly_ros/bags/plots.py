@@ -8,7 +8,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from fusion_poly_ros.core.geometry import footprint
-from fusion_poly_ros.nuscenes.geometry import quaternion_yaw
+from fusion_poly_ros.nuscenes.geometry import record_boxes
 from fusion_poly_ros.nuscenes.tables import NuScenesTables, Scene
 
 
@@ -29,16 +29,6 @@ def _track_paths(scene: Scene, results: Mapping[str, Sequence[dict]]) -> dict[st
         for box in results.get(kf.token, []):
             paths[box["tracking_id"]].append(box["translation"][:2])
     return {k: np.array(v) for k, v in paths.items()}
-
-
-def _boxes(records: Sequence[dict]) -> np.ndarray:
-    if not records:
-        return np.zeros((0, 7))
-    out = np.zeros((len(records), 7))
-    out[:, :3] = [r["translation"] for r in records]
-    out[:, 3:6] = [r["size"] for r in records]
-    out[:, 6] = quaternion_yaw([r["rotation"] for r in records])
-    return out
 
 
 def plot_scene_bev(tables: NuScenesTables, scene_name: str, results: Mapping[str, Sequence[dict]],
@@ -68,7 +58,7 @@ def plot_scene_bev(tables: NuScenesTables, scene_name: str, results: Mapping[str
     mid = scene.keyframes[len(scene.keyframes) // 2]
     gt_mid = tables.ground_truth.get(mid.token)
     for boxes, style in ((gt_mid.boxes if gt_mid is not None else np.zeros((0, 7)), "k--"),
-                         (_boxes(kept.get(mid.token, [])), "r-")):
+                         (record_boxes(kept.get(mid.token, [])), "r-")):
         for fp in footprint(boxes) if len(boxes) else []:
             ring = np.vstack([fp, fp[:1]]) - origin
             ax.plot(*ring.T, style, lw=0.8)

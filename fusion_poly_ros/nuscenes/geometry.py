@@ -34,6 +34,17 @@ def quaternion_yaw(q) -> np.ndarray:
     return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
+def record_boxes(records) -> np.ndarray:
+    """(N, 7) [x, y, z, w, l, h, yaw] of nuScenes box records (annotations or submission rows: translation, size,
+    rotation w, x, y, z; yaw by `quaternion_yaw`)."""
+    out = np.zeros((len(records), 7))
+    if len(records):
+        out[:, :3] = [r["translation"] for r in records]
+        out[:, 3:6] = [r["size"] for r in records]
+        out[:, 6] = quaternion_yaw([r["rotation"] for r in records])
+    return out
+
+
 def pose_matrix(translation, rotation) -> np.ndarray:
     """4x4 child->parent transform of a nuScenes (translation, rotation wxyz) record."""
     T = np.eye(4)

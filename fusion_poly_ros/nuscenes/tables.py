@@ -18,7 +18,7 @@ from fusion_poly_ros.core.types import CAMERAS, CLASS_INDEX
 from fusion_poly_ros.errors import UserError
 
 from .formats import CameraTokens
-from .geometry import invert_rigid, pose_matrix, quaternion_yaw
+from .geometry import invert_rigid, pose_matrix, record_boxes
 from .splits import split_scene_names
 
 LIDAR = "LIDAR_TOP"
@@ -316,11 +316,7 @@ def _ground_truth(root: Path, ctx: _Context) -> dict[str, GroundTruth]:
 
 def _gt_arrays(rows: list[dict], anns: dict, inst_class: dict, ctx: _Context) -> GroundTruth:
     n = len(rows)
-    boxes = np.zeros((n, 7))
-    if n:
-        boxes[:, :3] = [a["translation"] for a in rows]
-        boxes[:, 3:6] = [a["size"] for a in rows]
-        boxes[:, 6] = quaternion_yaw([a["rotation"] for a in rows])
+    boxes = record_boxes(rows)
     velocity = np.array([_velocity(a, anns, ctx.samples) for a in rows]).reshape(n, 2)
     label = np.array([CLASS_INDEX[inst_class[a["instance_token"]]] for a in rows], dtype=np.int64)
     pts = np.array([a.get("num_lidar_pts", 0) for a in rows], dtype=np.int64)

@@ -51,7 +51,7 @@ from msg_adapters.classes import ClassMap  # noqa: E402
 from msg_adapters.detections import decode_detections2d, decode_detections3d  # noqa: E402
 from msg_adapters.errors import DecodeError  # noqa: E402
 from msg_adapters.markers import MarkerPublisherState  # noqa: E402
-from msg_adapters.tracks import encode_tracks  # noqa: E402
+from msg_adapters.tracks import encode_tracks_cdr  # noqa: E402
 from msg_adapters.vision import encode_tracks_detection3d_array, has_vision_msgs  # noqa: E402
 
 from fusion_poly_ros.bags.layout import GT_TOPIC, SAMPLE_TOKEN_TOPIC  # noqa: E402
@@ -139,12 +139,15 @@ class FusionPolyNode(Node):
         self._pump_pending = False
         self._takers: list[tuple[Any, Callable[..., None], int]] = []    # (subscription, intake, depth)
         det3d_type, det2d_type = self._detection_types()
-        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, "lidar", self._on_lidar, sweep=True)
+        tables = s.input_format == "table"         # taken raw: decoded from their CDR bytes (msg_adapters.cdr)
+        self._subscribe(det3d_type, s.topics["detections_3d"], inputs, "lidar", self._on_lidar, raw=tables,
+                        sweep=True)
         self._subscribe(Odometry, s.topics["ego_pose"], _qos(s.input_reliability, "volatile", s.pose_depth),
-                        "odometry", self._on_odometry, depth=s.pose_depth, sweep=True)
+                        "odometry", self._on_odometry, raw=True, depth=s.pose_depth, sweep=True)
         for cam in s.cameras:
             self._subscribe(det2d_type, s.camera_topic("detections_2d", cam), inputs, f"camera.{cam}",
-                            lambda msg, now, wall, cam=cam: self._on_camera(cam, msg, now, wall), sweep=True)
+                            lambda msg, now, wall, cam=cam: self._on_camera(cam, msg, now, wall), raw=tables,
+                            sweep=True)
             self._subscribe(CameraInfo, s.camera_topic("camera_info", cam),
                             _qos("reliable", s.camera_info_durability, CALIBRATION_DEPTH), f"camera_info.{cam}",
                             lambda msg, now, wall, cam=cam: self._on_camera_info(cam, msg), depth=CALIBRATION_DEPTH)
@@ -360,7 +363,7 @@ class FusionPolyNode(Node):
         the latency path) and log the camera states that changed."""
         for t in done:
             stamp, tracks = t.tick.stamp, t.tracks
-            self.tracks_pub.publish(encode_tracks(tracks, stamp, self.settings.world_frame, self.types, self.classes))
+            self.tracks_pub.publish(encode_tracks_cdr(tracks, stamp, self.settings.world_frame, self.classes))
             self.latency.add(time.perf_counter() - t.release_wall)
             self.last_tracks = tracks
             if self.vision_pub is not None and self.vision_pub.get_subscription_count():

@@ -8,7 +8,7 @@ from .detections import (CLASS_ID_DATATYPE, Decoded2D, Decoded3D, decode_detecti
                          encode_detections2d, encode_detections3d)
 from .errors import DecodeError
 from .markers import MarkerPublisherState
-from .tracks import DecodedTracks, decode_tracks, encode_tracks
+from .tracks import DecodedTracks, decode_tracks, encode_tracks, encode_tracks_cdr
 from .vision import (decode_detection2d_array, decode_detection3d_array, encode_detection2d_array,
                      encode_detections3d_array, encode_tracks_detection3d_array, has_vision_msgs,
                      register_vision_msgs)
@@ -21,7 +21,7 @@ __all__ = [
     "ClassMap", "get_class_map", "set_class_names",
     "CLASS_ID_DATATYPE", "Decoded2D", "Decoded3D", "decode_detections2d", "decode_detections3d",
     "encode_detections2d", "encode_detections3d",
-    "DecodeError", "MarkerPublisherState", "DecodedTracks", "decode_tracks", "encode_tracks",
+    "DecodeError", "MarkerPublisherState", "DecodedTracks", "decode_tracks", "encode_tracks", "encode_tracks_cdr",
     "decode_detection2d_array", "decode_detection3d_array", "encode_detection2d_array",
     "encode_detections3d_array", "encode_tracks_detection3d_array", "has_vision_msgs", "register_vision_msgs",
 ]

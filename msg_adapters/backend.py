@@ -189,13 +189,19 @@ def type_name(msg: Any) -> str:
     return f"{pkg}/msg/{cls.__name__}"
 
 
-def to_time(types: MsgTypes, stamp: float) -> Any:
-    """builtin_interfaces/Time for a stamp in seconds (nearest nanosecond of the float value)."""
+def time_parts(stamp: float) -> tuple[int, int]:
+    """(sec, nanosec) of a stamp in seconds (nearest nanosecond of the float value)."""
     sec = math.floor(float(stamp))
     nanosec = int(round((float(stamp) - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return types.new("builtin_interfaces/msg/Time", sec=int(sec), nanosec=nanosec)
+    return int(sec), nanosec
+
+
+def to_time(types: MsgTypes, stamp: float) -> Any:
+    """builtin_interfaces/Time for a stamp in seconds (nearest nanosecond of the float value)."""
+    sec, nanosec = time_parts(stamp)
+    return types.new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
 
 
 def from_time(t: Any) -> float:

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from .backend import from_time, make_header, resolve_types
+from .cdr import Header, Reader
 from .errors import DecodeError
 from .transforms import matrix_to_quat, pose_matrix
 
@@ -111,15 +112,31 @@ def encode_odometry(stamp: float, world_from_ego: np.ndarray, frame_id: str, chi
 
 
 def decode_odometry(msg: Any) -> EgoPose:
-    """EgoPose (stamp, T_world<-ego) from an Odometry."""
-    try:
-        p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        t, q = [p.x, p.y, p.z], [o.x, o.y, o.z, o.w]
-        frame_id, child = str(msg.header.frame_id), str(msg.child_frame_id)
-        stamp = from_time(msg.header.stamp)
-    except AttributeError as exc:
-        raise DecodeError(f"Odometry: unreadable message ({exc})") from exc
+    """EgoPose (stamp, T_world<-ego) from an Odometry (a message, or its CDR bytes)."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        header, child, t, q = _odometry_from_cdr(msg)
+        frame_id, stamp = header.frame_id, from_time(header.stamp)
+    else:
+        try:
+            p, o = msg.pose.pose.position, msg.pose.pose.orientation
+            t, q = [p.x, p.y, p.z], [o.x, o.y, o.z, o.w]
+            frame_id, child = str(msg.header.frame_id), str(msg.child_frame_id)
+            stamp = from_time(msg.header.stamp)
+        except AttributeError as exc:
+            raise DecodeError(f"Odometry: unreadable message ({exc})") from exc
     return EgoPose(stamp, pose_matrix(t, q, f"Odometry {frame_id!r}->{child!r}"), frame_id, child)
+
+
+_ODOMETRY_REST = 8 * (36 + 6 + 36)      # bytes after the pose: its covariance, the twist and its covariance
+
+
+def _odometry_from_cdr(data: Any) -> tuple[Header, str, tuple, tuple]:
+    """Header, child frame, position and orientation (x, y, z, w) of an Odometry's CDR bytes."""
+    r = Reader(data, "Odometry")
+    header, child = r.header(), r.string()
+    pose = r.unpack("7d", 8)
+    r.need(_ODOMETRY_REST)
+    return header, child, pose[:3], pose[3:]
 
 
 def _point(types: Any, xyz: np.ndarray) -> Any:

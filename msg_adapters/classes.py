@@ -25,22 +25,17 @@ class ClassMap:
         self.core_to_wire = np.full(len(CLASSES), -1, dtype=np.int64)
         known = self.wire_to_core >= 0
         self.core_to_wire[self.wire_to_core[known]] = np.flatnonzero(known)
+        self._wire_to_core, self._core_to_wire = _padded(self.wire_to_core), _padded(self.core_to_wire)
 
     def to_core(self, wire_ids: np.ndarray) -> np.ndarray:
         """Core labels for wire ids; -1 where the id is out of range or its name is not a core class."""
-        ids = np.asarray(wire_ids, dtype=np.int64)
-        ok = (ids >= 0) & (ids < len(self.names))
-        out = np.full(ids.shape, -1, dtype=np.int64)
-        out[ok] = self.wire_to_core[ids[ok]]
-        return out
+        return _lookup(self._wire_to_core, wire_ids)
 
     def to_wire(self, labels: np.ndarray) -> np.ndarray:
         """Wire ids for core labels; raises ValueError for labels absent from the wire list."""
-        labels = np.asarray(labels, dtype=np.int64)
-        ok = (labels >= 0) & (labels < len(CLASSES))
-        out = np.full(labels.shape, -1, dtype=np.int64)
-        out[ok] = self.core_to_wire[labels[ok]]
-        if (out < 0).any():
+        out = _lookup(self._core_to_wire, labels)
+        if out.size and out.min() < 0:
+            labels = np.asarray(labels, dtype=np.int64)
             bad = sorted(set(labels[out < 0].tolist()))
             raise ValueError(f"core labels {bad} have no id in the wire class list {list(self.names)}")
         return out
@@ -56,6 +51,17 @@ class ClassMap:
         if name.strip().lstrip("-").isdigit():
             return int(self.to_core(np.array([int(name)]))[0])
         return -1
+
+
+def _padded(table: np.ndarray) -> np.ndarray:
+    """`table` with a -1 before and after it, for _lookup."""
+    return np.concatenate([[-1], table, [-1]]).astype(np.int64)
+
+
+def _lookup(padded: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """padded[1:-1][ids] where ids index it, else -1 (any int64 ids)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    return padded.take(np.clip(ids, -1, len(padded) - 2) + 1)
 
 
 _DEFAULT = [ClassMap()]

@@ -1,12 +1,15 @@
 """PointCloud2 used as a table: one point per row, named scalar fields, vectorised via structured dtypes."""
 from __future__ import annotations
 
+import functools
+import struct
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from .backend import MsgTypes, from_time, make_header
+from .backend import MsgTypes, from_time, make_header, time_parts
+from .cdr import Header, Reader
 from .errors import DecodeError
 
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
@@ -61,22 +64,64 @@ def layout(columns: Sequence[Column]) -> tuple[list[tuple[str, int, int]], int]:
 def encode_table(types: MsgTypes, columns: Sequence[Column], values: Mapping[str, np.ndarray],
                  stamp: float, frame_id: str) -> Any:
     """PointCloud2 (height 1, little endian, dense) holding `values[name]` for every column."""
+    return table_message(types, columns, *table_rows(columns, values), stamp, frame_id)
+
+
+def table_message(types: MsgTypes, columns: Sequence[Column], n: int, rows: bytes, stamp: float,
+                  frame_id: str) -> Any:
+    """PointCloud2 (height 1, little endian, dense) of `n` packed rows in the layout of `columns`."""
+    fields, step, _ = _encoding(tuple(columns))
+    point_fields = [types.new("sensor_msgs/msg/PointField", name=name, offset=off, datatype=dt, count=1)
+                    for name, off, dt in fields]
+    return types.new(
+        "sensor_msgs/msg/PointCloud2", header=make_header(types, stamp, frame_id), height=1, width=n,
+        fields=point_fields, is_bigendian=False, point_step=step, row_step=step * n,
+        data=_uint8_payload(types, rows), is_dense=True)
+
+
+def table_cdr(columns: Sequence[Column], n: int, rows: bytes, stamp: float, frame_id: str) -> bytes:
+    """The CDR serialisation (little endian, zero padding) of table_message's PointCloud2, without building
+    it: what rclpy's Publisher.publish takes as a serialised message."""
+    _, step, fields_cdr = _encoding(tuple(columns))
+    sec, nanosec = time_parts(stamp)
+    frame = str(frame_id).encode()
+    head = _CDR_HEADER + struct.pack("<iII", sec, nanosec, len(frame) + 1) + frame + b"\0"
+    head += b"\0" * (-(len(head) - len(_CDR_HEADER)) % 4)
+    return b"".join((head, struct.pack("<II", 1, n), fields_cdr, struct.pack("<III", step, step * n, len(rows)),
+                     rows, b"\1"))
+
+
+def table_rows(columns: Sequence[Column], values: Mapping[str, np.ndarray]) -> tuple[int, bytes]:
+    """Row count and the packed little-endian rows (padding bytes zero) of `values[name]` for every column."""
     fields, step = layout(columns)
+    dtype = _encode_dtype(tuple(columns))
     n = len(np.asarray(values[columns[0].name]))
-    dtype = np.dtype({"names": [f[0] for f in fields], "formats": ["<" + _NP_CODE[f[2]] for f in fields],
-                      "offsets": [f[1] for f in fields], "itemsize": step})
     rows = np.zeros(n, dtype=dtype)
     for name, _, _ in fields:
         col = np.asarray(values[name]).reshape(-1)
         if len(col) != n:
             raise ValueError(f"column {name!r} has {len(col)} rows, expected {n}")
         rows[name] = col
-    point_fields = [types.new("sensor_msgs/msg/PointField", name=name, offset=off, datatype=dt, count=1)
-                    for name, off, dt in fields]
-    return types.new(
-        "sensor_msgs/msg/PointCloud2", header=make_header(types, stamp, frame_id), height=1, width=n,
-        fields=point_fields, is_bigendian=False, point_step=step, row_step=step * n,
-        data=_uint8_payload(types, rows.tobytes()), is_dense=True)
+    return n, rows.tobytes()
+
+
+_CDR_HEADER = b"\0\1\0\0"      # CDR, little endian, no options
+
+
+@functools.lru_cache(maxsize=32)
+def _encoding(columns: tuple[Column, ...]) -> tuple[list[tuple[str, int, int]], int, bytes]:
+    """The layout of a column set: fields, point_step and the CDR of PointCloud2's fields sequence and
+    is_bigendian (False) up to point_step (it starts 4-aligned, as it follows height and width)."""
+    fields, step = layout(columns)
+    block, _ = fields_cdr([PointFieldView(name, offset, datatype, 1) for name, offset, datatype in fields])
+    return fields, step, block + b"\0\0\0\0"        # is_bigendian, then padding to point_step
+
+
+@functools.lru_cache(maxsize=32)
+def _encode_dtype(columns: tuple[Column, ...]) -> np.dtype:
+    fields, step, _ = _encoding(columns)
+    return np.dtype({"names": [f[0] for f in fields], "formats": ["<" + _NP_CODE[f[2]] for f in fields],
+                     "offsets": [f[1] for f in fields], "itemsize": step})
 
 
 def _uint8_payload(types: MsgTypes, raw: bytes) -> Any:
@@ -85,7 +130,10 @@ def _uint8_payload(types: MsgTypes, raw: bytes) -> Any:
 
 
 def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2") -> Table:
-    """Validate the structure of a PointCloud2 table and return its required columns; raises DecodeError."""
+    """Validate the structure of a PointCloud2 table (a message, or its CDR bytes) and return its required
+    columns; raises DecodeError."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        msg = cloud_from_cdr(msg, what)
     try:
         height, width = _uint(msg.height, "height", what), _uint(msg.width, "width", what)
         step, row_step = _uint(msg.point_step, "point_step", what), _uint(msg.row_step, "row_step", what)
@@ -113,6 +161,69 @@ def decode_table(msg: Any, columns: Sequence[Column], what: str = "PointCloud2")
     with np.errstate(invalid="ignore"):          # signalling-NaN bit patterns are fine: rows get dropped
         cols = {c.name: rows[c.name].astype(np.float64 if c.accept == FLOATS else np.int64) for c in columns}
     return Table(cols, stamp, frame_id, n)
+
+
+class PointFieldView(NamedTuple):
+    """sensor_msgs/PointField as read from CDR."""
+
+    name: str
+    offset: int
+    datatype: int
+    count: int
+
+
+class CloudView(NamedTuple):
+    """sensor_msgs/PointCloud2 as read from CDR (data not copied)."""
+
+    header: Header
+    height: int
+    width: int
+    fields: tuple[PointFieldView, ...]
+    is_bigendian: bool
+    point_step: int
+    row_step: int
+    data: memoryview
+    is_dense: bool
+
+
+def cloud_from_cdr(data: Any, what: str = "PointCloud2") -> CloudView:
+    """A PointCloud2's fields from its CDR bytes; DecodeError if they do not hold one."""
+    r = Reader(data, what)
+    header = r.header()
+    height, width = r.unpack("II", 4)
+    fields = _read_fields(r)
+    big, = r.unpack("?", 1)
+    step, row_step = r.unpack("II", 4)
+    payload = r.octets()
+    dense, = r.unpack("?", 1)
+    return CloudView(header, height, width, fields, big, step, row_step, payload, dense)
+
+
+_FIELD_LISTS: list[tuple[bytes, np.ndarray, tuple[PointFieldView, ...]]] = []  # (CDR, its mask, fields) seen
+_FIELD_LISTS_MAX = 8
+
+
+def _read_fields(r: Reader) -> tuple[PointFieldView, ...]:
+    """The fields sequence; a field list seen before is recognised by its bytes (padding masked)."""
+    for block, mask, fields in _FIELD_LISTS:
+        if r.matches(block, mask):
+            return fields
+    fields = tuple(PointFieldView(r.string(), *r.unpack("IB3xI", 4)) for _ in range(r.count(16)))
+    if r.order == "<" and len(_FIELD_LISTS) < _FIELD_LISTS_MAX:
+        _FIELD_LISTS.append((*fields_cdr(fields), fields))
+    return fields
+
+
+def fields_cdr(fields: Sequence[PointFieldView]) -> tuple[bytes, np.ndarray]:
+    """Little-endian CDR of a PointField sequence (zero padding) and its mask (0 at the padding bytes)."""
+    block, mask = [struct.pack("<I", len(fields))], [b"\xff" * 4]
+    for f in fields:
+        text = f.name.encode()
+        pad = -(len(text) + 1) % 4
+        block.append(struct.pack("<I", len(text) + 1) + text + b"\0" * (1 + pad) +
+                     struct.pack("<IB3xI", f.offset, f.datatype, f.count))
+        mask.append(b"\xff" * (5 + len(text)) + b"\0" * pad + b"\xff" * 5 + b"\0" * 3 + b"\xff" * 4)
+    return b"".join(block), np.frombuffer(b"".join(mask), np.uint8)
 
 
 _DTYPES: dict[tuple, np.dtype] = {}       # row dtypes of the field layouts seen (a few per process)

@@ -11,8 +11,8 @@ from fusion_poly_ros.core.types import Tracks
 
 from .backend import resolve_types
 from .classes import ClassMap, get_class_map
-from .pointcloud import INT32, UINT8, UINT32, Column, decode_table, encode_table, float_column
-from .transforms import quat_to_yaw, yaw_to_quat
+from .pointcloud import INT32, UINT8, UINT32, Column, decode_table, float_column, layout, table_cdr, table_message
+from .transforms import quat_to_yaw
 
 TRACK_COLUMNS = (
     Column("id", UINT32, (UINT32,)),
@@ -41,18 +41,41 @@ class DecodedTracks:
 def encode_tracks(tracks: Tracks, stamp: float, frame_id: str, types: Any = None,
                   classes: ClassMap | None = None) -> Any:
     """PointCloud2 tracks table; yaw becomes a pure-z quaternion; ids must fit in uint32."""
+    return table_message(resolve_types(types), TRACK_COLUMNS, *track_rows(tracks, classes), stamp, frame_id)
+
+
+def encode_tracks_cdr(tracks: Tracks, stamp: float, frame_id: str, classes: ClassMap | None = None) -> bytes:
+    """The CDR bytes of encode_tracks' message, without building it (what the node publishes)."""
+    return table_cdr(TRACK_COLUMNS, *track_rows(tracks, classes), stamp, frame_id)
+
+
+# TRACK_COLUMNS packed as 18 little-endian 4-byte words per row (update_kind: the low byte of the last)
+_FLOAT_WORDS = {"score": 2, "x": 3, "qx": 6, "qz": 8, "qw": 9, "w": 10, "vx": 13}
+assert layout(TRACK_COLUMNS) == ([(c.name, 4 * k, c.datatype) for k, c in enumerate(TRACK_COLUMNS)], 72)
+
+
+def track_rows(tracks: Tracks, classes: ClassMap | None = None) -> tuple[int, bytes]:
+    """Row count and the packed TRACK_COLUMNS rows of `tracks` (ids must fit in uint32)."""
     ids = np.asarray(tracks.id, dtype=np.int64)
     if ids.size and (ids.min() < 0 or ids.max() >= 2 ** 32):
         raise ValueError("tracks table: track ids must fit in uint32 [0, 2**32)")
-    b = tracks.boxes
-    q = yaw_to_quat(b[:, 6])
-    values = {
-        "id": ids, "class_id": (classes or get_class_map()).to_wire(tracks.label), "score": tracks.score,
-        "x": b[:, 0], "y": b[:, 1], "z": b[:, 2], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3],
-        "w": b[:, 3], "l": b[:, 4], "h": b[:, 5], "vx": tracks.velocity[:, 0], "vy": tracks.velocity[:, 1],
-        "age": tracks.age, "hits": tracks.hits, "update_kind": tracks.update_kind,
-    }
-    return encode_table(resolve_types(types), TRACK_COLUMNS, values, stamp, frame_id)
+    b, w = tracks.boxes, _FLOAT_WORDS
+    rows = np.empty((len(ids), len(TRACK_COLUMNS)), dtype="<f4")
+    words = rows.view("<u4")
+    words[:, 0] = ids
+    rows.view("<i4")[:, 1] = (classes or get_class_map()).to_wire(tracks.label)
+    rows[:, w["score"]] = tracks.score
+    rows[:, w["x"]:w["x"] + 3] = b[:, :3]
+    rows[:, w["qx"]:w["qz"]] = 0.0
+    half = 0.5 * np.asarray(b[:, 6], dtype=np.float64)         # yaw_to_quat's pure-z quaternion
+    rows[:, w["qz"]] = np.sin(half)
+    rows[:, w["qw"]] = np.cos(half)
+    rows[:, w["w"]:w["w"] + 3] = b[:, 3:6]
+    rows[:, w["vx"]:w["vx"] + 2] = tracks.velocity
+    words[:, 15] = tracks.age
+    words[:, 16] = tracks.hits
+    words[:, 17] = np.asarray(tracks.update_kind).astype(np.uint8)
+    return len(ids), rows.tobytes()
 
 
 def decode_tracks(msg: Any, classes: ClassMap | None = None) -> DecodedTracks:

@@ -106,3 +106,64 @@ def test_random_cdr_bytes_never_reach_decoders_as_other_errors(blob):
             decode(msg)
         except ma.DecodeError:
             pass
+
+
+# ------------------------------------------------------------------ the same messages as CDR bytes (the node's raw takes)
+def decode_outcome(decode, msg):
+    """What a decoder makes of a message: its fields, or the DecodeError's text."""
+    try:
+        out = decode(msg)
+    except ma.DecodeError as exc:
+        return "DecodeError", str(exc)
+    body = out.tracks if hasattr(out, "tracks") else out.dets
+    arrays = {k: (v.dtype.str, v.tobytes()) for k, v in vars(body).items() if isinstance(v, np.ndarray)}
+    return out.stamp, out.frame_id, out.dropped, arrays
+
+
+def serialised(msg, little_endian):
+    return bytes(TYPES.store.serialize_cdr(msg, msg.__msgtype__, little_endian=little_endian))
+
+
+@SETTINGS
+@given(st.one_of(arbitrary_clouds(), structurally_valid_clouds().map(lambda case: case[:2])), st.booleans())
+def test_cdr_bytes_decode_as_the_message(case, little_endian):
+    """Every table, valid or not, decodes from its CDR bytes (either byte order) as from the message: the same
+    arrays, drops and header, or the same DecodeError."""
+    kind, msg = case
+    decode = DECODERS[kind][0]
+    assert decode_outcome(decode, serialised(msg, little_endian)) == decode_outcome(decode, msg)
+
+
+@SETTINGS
+@given(structurally_valid_clouds(), st.data())
+def test_damaged_cdr_bytes_raise_only_decode_error(case, data):
+    """Truncated, extended or bit-flipped CDR bytes of a table decode or raise DecodeError, nothing else; a
+    truncated message never decodes."""
+    kind, msg, _ = case
+    blob = bytearray(serialised(msg, data.draw(st.booleans())))
+    cut = data.draw(st.integers(0, len(blob) - 1))
+    try:
+        DECODERS[kind][0](bytes(blob[:cut]))
+        raise AssertionError(f"{cut} of {len(blob)} bytes decoded")
+    except ma.DecodeError:
+        pass
+    for _ in range(data.draw(st.integers(1, 4))):
+        blob[data.draw(st.integers(0, len(blob) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+    try:
+        DECODERS[kind][0](bytes(blob) + data.draw(st.binary(max_size=3)))
+    except ma.DecodeError:
+        pass
+
+
+@SETTINGS
+@given(st.binary(max_size=300))
+def test_random_bytes_decode_or_raise_decode_error(blob):
+    for decode, _ in DECODERS.values():
+        try:
+            decode(blob)
+        except ma.DecodeError:
+            pass
+    try:
+        ma.decode_odometry(blob)
+    except ma.DecodeError:
+        pass

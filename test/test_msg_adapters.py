@@ -185,6 +185,18 @@ def test_class_names_settable(restore_classes):
         ma.encode_detections3d(make_dets3d(), 0.0, "map", types="rosbags")   # has a pedestrian
 
 
+def test_class_map_lookups_out_of_range():
+    classes = ma.ClassMap(["car", "foo", "pedestrian"])
+    ids = np.array([-2 ** 40, -1, 0, 1, 2, 3, 2 ** 40])
+    assert classes.to_core(ids).tolist() == [-1, -1, CLASS_INDEX["car"], -1, CLASS_INDEX["pedestrian"], -1, -1]
+    assert classes.to_core(ids.reshape(7, 1)).shape == (7, 1)
+    assert classes.to_wire(np.array([CLASS_INDEX["pedestrian"], CLASS_INDEX["car"]])).tolist() == [2, 0]
+    assert classes.to_wire(np.array([], dtype=np.int64)).tolist() == []
+    for bad in (CLASS_INDEX["bicycle"], -1, len(CLASS_INDEX)):
+        with pytest.raises(ValueError, match=rf"core labels \[{bad}\] have no id"):
+            classes.to_wire(np.array([CLASS_INDEX["car"], bad]))
+
+
 # ------------------------------------------------------------------------------------------------ tracks
 @pytest.mark.parametrize("src", BACKENDS)
 @pytest.mark.parametrize("dst", BACKENDS)
@@ -209,6 +221,49 @@ def test_tracks_id_range():
     bad = dataclasses.replace(bad, id=np.array([1, 2, 2 ** 32]))
     with pytest.raises(ValueError, match="uint32"):
         ma.encode_tracks(bad, 0.0, "map", types="rosbags")
+    with pytest.raises(ValueError, match="uint32"):
+        ma.encode_tracks_cdr(dataclasses.replace(bad, id=np.array([1, -1, 2])), 0.0, "map")
+
+
+def random_tracks(n, seed):
+    rng = np.random.default_rng(seed)
+    return Tracks(id=rng.integers(0, 2 ** 32, n), label=rng.integers(0, 7, n), score=rng.random(n),
+                  boxes=rng.normal(size=(n, 7)) * [300, 300, 2, 2, 5, 2, 4], velocity=rng.normal(size=(n, 2)) * 10,
+                  age=rng.integers(0, 2 ** 31, n), hits=rng.integers(0, 2 ** 31, n),
+                  update_kind=rng.integers(-128, 128, n).astype(np.int8))
+
+
+def test_track_rows_are_the_generic_table_encoding():
+    """The tracks' own row packing gives encode_table's bytes (yaw as yaw_to_quat, every column converted)."""
+    from msg_adapters.tracks import TRACK_COLUMNS, track_rows
+    from msg_adapters.transforms import yaw_to_quat
+    for tracks in (make_tracks(), random_tracks(0, 1), random_tracks(200, 2)):
+        b, q = tracks.boxes, yaw_to_quat(tracks.boxes[:, 6])
+        values = {"id": tracks.id, "class_id": tracks.label, "score": tracks.score,
+                  "x": b[:, 0], "y": b[:, 1], "z": b[:, 2], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2],
+                  "qw": q[:, 3], "w": b[:, 3], "l": b[:, 4], "h": b[:, 5], "vx": tracks.velocity[:, 0],
+                  "vy": tracks.velocity[:, 1], "age": tracks.age, "hits": tracks.hits,
+                  "update_kind": tracks.update_kind}
+        assert track_rows(tracks) == pc.table_rows(TRACK_COLUMNS, values)
+
+
+@pytest.mark.parametrize("frame", ["", "m", "ma", "map", "mapp", "wörld"])
+@pytest.mark.parametrize("n", [0, 1, 3, 130])
+def test_tracks_cdr_is_the_serialised_message(frame, n):
+    """encode_tracks_cdr: rosbags' CDR of encode_tracks' message byte for byte, and rclpy's apart from
+    its padding bytes (which rclpy leaves uninitialised); both read it back as that message."""
+    tracks = make_tracks() if n == 3 else random_tracks(n, n)
+    rclpy_types, bag_types = ma.get_msg_types("rclpy"), ma.get_msg_types("rosbags")
+    for stamp in (0.0, STAMP, 1.9999999999, 2 ** 31 - 1.5):
+        cdr = ma.encode_tracks_cdr(tracks, stamp, frame)
+        assert cdr == bag_types.serialize(ma.encode_tracks(tracks, stamp, frame, bag_types))
+        msg = ma.encode_tracks(tracks, stamp, frame, rclpy_types)
+        theirs = rclpy_types.serialize(msg)
+        assert len(theirs) == len(cdr)
+        assert all(cdr[k] == 0 for k in range(len(cdr)) if cdr[k] != theirs[k])
+        assert rclpy_types.deserialize(cdr, PC2) == msg
+        out = ma.decode_tracks(bag_types.deserialize(cdr, PC2))
+        assert (len(out.tracks), out.stamp, out.frame_id) == (n, ma.from_time(msg.header.stamp), frame)
 
 
 # ----------------------------------------------------------------------------------------------- markers
@@ -295,6 +350,57 @@ def test_calibration_decoders_reject_bad_messages():
     odo.pose.pose.position.x = float("nan")
     with pytest.raises(ma.DecodeError, match="non-finite"):
         ma.decode_odometry(odo)
+
+
+@pytest.mark.parametrize("frames", [("map", "base_link"), ("", ""), ("wörld", "e"), ("mapp", "ego_12")])
+def test_odometry_from_cdr_bytes_is_the_message(frames):
+    """decode_odometry of an Odometry's CDR bytes (rclpy's, rosbags' in either byte order) = of the message."""
+    rng = np.random.default_rng(len(frames[0]))
+    q = rng.normal(size=4)
+    pose = np.eye(4)
+    pose[:3, :3] = Quaternion(q / np.linalg.norm(q)).rotation_matrix
+    pose[:3, 3] = rng.normal(size=3) * 1000
+    bag_types = ma.get_msg_types("rosbags")
+    for backend in BACKENDS:
+        types = ma.get_msg_types(backend)
+        msg = ma.encode_odometry(STAMP, pose, *frames, types=types)
+        want = ma.decode_odometry(msg)
+        blobs = [types.serialize(msg)]
+        if backend == "rosbags":
+            blobs.append(bytes(types.store.serialize_cdr(msg, msg.__msgtype__, little_endian=False)))
+        for blob in blobs:
+            got = ma.decode_odometry(blob)
+            assert (got.stamp, got.frame_id, got.child_frame_id) == (want.stamp, *frames)
+            np.testing.assert_array_equal(got.matrix, want.matrix)
+            for cut in (0, 3, 4, 20, len(blob) - 1):
+                with pytest.raises(ma.DecodeError):
+                    ma.decode_odometry(blob[:cut])
+    odo = ma.encode_odometry(0.0, pose, "map", "base_link", types=bag_types)
+    odo.pose.pose.orientation.z = float("inf")
+    with pytest.raises(ma.DecodeError, match="non-finite"):
+        ma.decode_odometry(bag_types.serialize(odo))
+    with pytest.raises(ma.DecodeError, match="not a CDR message"):
+        ma.decode_odometry(b"\x01\x01" + bag_types.serialize(odo)[2:])
+
+
+def test_tables_from_cdr_bytes_with_any_padding():
+    """A table's CDR bytes decode whatever its padding bytes hold (rclpy leaves them uninitialised), and a
+    field list known from an earlier message is not taken for a changed one."""
+    bag_types = ma.get_msg_types("rosbags")
+    msg = ma.encode_detections3d(make_dets3d(), STAMP, "base_link", bag_types)
+    want = ma.decode_detections3d(msg)
+    blob = bytearray(bag_types.serialize(msg))
+    start = blob.index(b"\x0b\x00\x00\x00\x02\x00\x00\x00x\x00")      # 11 fields, the first "x"
+    for k in (start + 10, start + 11, start + 17, start + 18, start + 19):      # name padding, after datatype
+        assert blob[k] == 0
+        blob[k] = 0xA5
+    got = ma.decode_detections3d(bytes(blob))
+    np.testing.assert_array_equal(got.dets.boxes, want.dets.boxes)
+    np.testing.assert_array_equal(got.dets.label, want.dets.label)
+    assert (got.stamp, got.frame_id) == (want.stamp, want.frame_id)
+    blob[start + 16] = pc.INT32                                    # x is now an int32: a different layout
+    with pytest.raises(ma.DecodeError, match="field 'x' has datatype INT32"):
+        ma.decode_detections3d(bytes(blob))
 
 
 # ------------------------------------------------------------------------------------------- vision_msgs

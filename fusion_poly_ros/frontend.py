@@ -163,9 +163,21 @@ def transform_detections(dets: Detections3D, world_from_frame: np.ndarray) -> De
     r, t = m[:3, :3], m[:3, 3]
     boxes = dets.boxes.copy()
     boxes[:, :3] = dets.boxes[:, :3] @ r.T + t
-    boxes[:, 6] = wrap_angle(dets.boxes[:, 6] + np.arctan2(r[1, 0], r[0, 0]))
-    vel = np.column_stack([dets.velocity, np.zeros(len(dets))]) @ r.T
+    boxes[:, 6] = wrap_outside(dets.boxes[:, 6] + np.arctan2(r[1, 0], r[0, 0]))
+    vel = np.zeros((len(dets), 3))
+    vel[:, :2] = dets.velocity
+    vel = vel @ r.T
     return Detections3D(boxes, vel[:, :2], dets.score, dets.label)
+
+
+def wrap_outside(a: np.ndarray) -> np.ndarray:
+    """core.kalman.wrap_angle of a 1-D float array, run only on the angles outside [-pi, pi) (it returns the
+    others unchanged)."""
+    outside = ~((a >= -np.pi) & (a < np.pi))
+    if outside.any():
+        a = a.copy()
+        a[outside] = wrap_angle(a[outside])
+    return a
 
 
 class TickBuilder:
@@ -210,7 +222,8 @@ class TickBuilder:
                                             bool(ok[-1]) if needs_ego_pose else True)
             if dets3d is None:
                 return None
-        views = tuple(v for v in (self._view(n, stamps[k], raw.cameras[n][1], poses[k], bool(ok[k]))
+        ego_from_world = invert(poses[:len(names)])
+        views = tuple(v for v in (self._view(n, stamps[k], raw.cameras[n][1], ego_from_world[k], bool(ok[k]))
                                   for k, n in enumerate(names)) if v is not None)
         if not raw.sync and not views:
             self._count("empty_async")
@@ -230,7 +243,8 @@ class TickBuilder:
         self._count("rows_over_cap_3d", cut)
         return dets if frame == self.world_frame else transform_detections(dets, pose)
 
-    def _view(self, name: str, stamp: float, payload: Any, pose: np.ndarray, pose_ok: bool) -> CameraView | None:
+    def _view(self, name: str, stamp: float, payload: Any, ego_from_world: np.ndarray,
+              pose_ok: bool) -> CameraView | None:
         model = self.cameras.get(name)
         if model is None:
             return self._skip("no_camera_info", name)
@@ -242,7 +256,7 @@ class TickBuilder:
         dets, cut = top_k(payload.dets, self.max_rows_2d)
         if cut:
             self._skip("rows_over_cap_2d", name, cut)
-        return CameraView(name=name, stamp=stamp, K=model.K, world_to_cam=model.ego_to_cam @ invert(pose),
+        return CameraView(name=name, stamp=stamp, K=model.K, world_to_cam=model.ego_to_cam @ ego_from_world,
                           width=model.width, height=model.height, dets=dets)
 
     def _skip(self, reason: str, name: str, n: int = 1) -> None:

@@ -193,6 +193,50 @@ def test_transform_detections_hand_computed():
     np.testing.assert_array_equal(w.label, d.label)
 
 
+def test_transform_detections_is_the_plain_formula_bit_for_bit():
+    """Against the formula it implements (wrap_angle over every yaw, velocity through a zero z), on random
+    boxes with yaws in and far outside [-pi, pi), the range ends and NaN."""
+    from fusion_poly_ros.core.kalman import wrap_angle
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 300):
+        yaw = rng.normal(size=n) * 3
+        yaw[: min(n, 4)] = [np.pi, -np.pi, np.nan, 40.0][: min(n, 4)]
+        boxes = np.column_stack([rng.normal(size=(n, 6)) * 100, yaw])
+        d = Detections3D(boxes, rng.normal(size=(n, 2)), rng.random(n), np.full(n, 2))
+        for heading in (0.0, 3.0, -2.5):
+            m = pose(heading, rng.normal(size=3) * 1000)
+            w = transform_detections(d, m)
+            r, t = m[:3, :3], m[:3, 3]
+            np.testing.assert_array_equal(w.boxes[:, :3], boxes[:, :3] @ r.T + t)
+            np.testing.assert_array_equal(w.boxes[:, 6], wrap_angle(boxes[:, 6] + np.arctan2(r[1, 0], r[0, 0])))
+            np.testing.assert_array_equal(w.velocity, (np.column_stack([d.velocity, np.zeros(n)]) @ r.T)[:, :2])
+
+
+def test_views_world_to_cam_is_the_single_pose_inverse_bit_for_bit():
+    """The builder inverts every camera's pose in one call: the same bits as inverting each alone."""
+    rng = np.random.default_rng(5)
+    poses = PoseBuffer()
+    for k in range(12):
+        q = rng.normal(size=4)
+        m = np.eye(4)
+        m[:3, :3] = Quaternion(q / np.linalg.norm(q)).rotation_matrix
+        m[:3, 3] = rng.normal(size=3) * 500
+        poses.add(0.1 * k, m)
+    cams = CameraRegistry()
+    names = [f"C{k}" for k in range(6)]
+    for k, name in enumerate(names):
+        cams.set_intrinsics(name, K, 1600, 900, name)
+        cams.set_extrinsics(name, pose(k, (k, 0.5, 1.5)) @ CAM2EGO)
+    builder = TickBuilder(poses, cams)
+    stamps = 0.05 + 0.17 * np.arange(6)
+    tick = builder.build(RawTick(stamp=0.6, sync=True, lidar=dets3d([[1, 2, 0, 2, 4, 1.5, 0.1]], [[0, 0]], "map"),
+                                 cameras={n: (stamps[k], dets2d(n, stamps[k])) for k, n in enumerate(names)}))
+    assert [v.name for v in tick.cameras] == names
+    for view in tick.cameras:
+        model = cams.get(view.name)
+        np.testing.assert_array_equal(view.world_to_cam, model.ego_to_cam @ ma.transforms.invert(poses.at(view.stamp)))
+
+
 def builder_with_camera(poses, frame="CAM_FRONT", **caps):
     cams = CameraRegistry()
     cams.set_intrinsics("CAM_FRONT", K, 1600, 900, frame)

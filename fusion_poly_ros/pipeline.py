@@ -184,10 +184,8 @@ class Pipeline:
 
     # ------------------------------------------------------------------ buffer -> ticks -> tracks
     def _push(self, source: str, stamp: float, payload: Inbound, now: float, wall: float) -> list[TrackedTick]:
-        before = self.buffer.stats
         if not self.buffer.push(source, stamp, payload, arrival=now):
-            after = self.buffer.stats
-            reason = next((k for k in BUFFER_DROPS if after[k] > before[k]), "dropped")
+            reason = self.buffer.last_drop
             self._report(f"buffer.{reason}", f"{source} message at {stamp:.3f} dropped ({reason})", False)
             return []
         self._ready.extend((raw, wall, now) for raw in self.buffer.poll(now))

@@ -112,6 +112,7 @@ class TimestampBuffer:
         self._newest = -math.inf                  # newest accepted stamp of any source
         self._candidates: list[float] = []        # consecutive implausible LiDAR stamps (a new timeline?)
         self._counts: dict[str, int] = {}
+        self.last_drop = ""                       # the reason push() last returned False for
         self._missing = {c: 0 for c in cameras}
         self._late = {s: 0 for s in self._order}
         self._out: list[RawTick] = []
@@ -120,7 +121,7 @@ class TimestampBuffer:
 
     # ----------------------------------------------------------------- input
     def push(self, source: str, stamp: float, payload: Any, arrival: float | None = None) -> bool:
-        """Offer one message; returns False if it was dropped (and counted)."""
+        """Offer one message; returns False if it was dropped (and counted; the reason in `last_drop`)."""
         if source not in self._order:
             return self._drop("unknown_source")
         stamp = float(stamp)
@@ -223,6 +224,7 @@ class TimestampBuffer:
 
     def _drop(self, reason: str) -> bool:
         self._count(reason)
+        self.last_drop = reason
         return False
 
     def _count(self, key: str, n: int = 1) -> None:

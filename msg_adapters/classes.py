@@ -60,8 +60,7 @@ def _padded(table: np.ndarray) -> np.ndarray:
 
 def _lookup(padded: np.ndarray, ids: np.ndarray) -> np.ndarray:
     """padded[1:-1][ids] where ids index it, else -1 (any int64 ids)."""
-    ids = np.asarray(ids, dtype=np.int64)
-    return padded.take(np.clip(ids, -1, len(padded) - 2) + 1)
+    return padded.take(np.asarray(ids, dtype=np.int64) + 1, mode="clip")      # int64 max + 1 wraps: -1 too
 
 
 _DEFAULT = [ClassMap()]

@@ -5,6 +5,9 @@ wrapped by fusion_poly_ros.core.kalman.wrap_angle, to [-pi, pi).
 """
 from __future__ import annotations
 
+import math
+from typing import Sequence
+
 import numpy as np
 
 from .errors import DecodeError
@@ -28,10 +31,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices of unit quaternions (x, y, z, w)."""
     q = np.asarray(q, dtype=np.float64)
     if q.shape == (4,):                     # one quaternion (every pose message): the same arithmetic on floats
-        x, y, z, w = q.tolist()
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        return np.array(_rotation_rows(*q.tolist()))
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.stack([
         np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
@@ -89,19 +89,30 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def pose_matrix(translation: np.ndarray, quat_xyzw: np.ndarray, what: str) -> np.ndarray:
-    """4x4 transform from a translation and a quaternion (normalised); DecodeError if not finite/zero."""
-    t = np.asarray(translation, dtype=np.float64)
-    q = np.asarray(quat_xyzw, dtype=np.float64)
-    if not (np.isfinite(t).all() and np.isfinite(q).all()):
+def _rotation_rows(x: float, y: float, z: float, w: float) -> list[list[float]]:
+    """quat_to_matrix of one unit quaternion, as rows of floats."""
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def pose_matrix(translation: Sequence[float], quat_xyzw: Sequence[float], what: str) -> np.ndarray:
+    """4x4 transform from a translation (3) and a quaternion (4, normalised: by np.linalg.norm's
+    sqrt(q . q)); DecodeError if not finite, zero or of the wrong length."""
+    try:
+        t, q = [float(v) for v in translation], [float(v) for v in quat_xyzw]
+    except (TypeError, ValueError) as exc:
+        raise DecodeError(f"{what}: translation or rotation is not numeric ({exc})") from exc
+    if len(t) != 3 or len(q) != 4:
+        raise DecodeError(f"{what}: {len(t)} translation and {len(q)} rotation values, expected 3 and 4")
+    if not all(map(math.isfinite, t + q)):
         raise DecodeError(f"{what}: non-finite translation or rotation")
-    norm = float(np.linalg.norm(q))
+    qa = np.array(q)
+    norm = math.sqrt(qa.dot(qa))
     if norm < 1e-6:
         raise DecodeError(f"{what}: zero-norm quaternion")
-    m = np.eye(4)
-    m[:3, :3] = quat_to_matrix(q / norm)
-    m[:3, 3] = t
-    return m
+    rows = _rotation_rows(*(v / norm for v in q))
+    return np.array([rows[0] + t[:1], rows[1] + t[1:2], rows[2] + t[2:], [0.0, 0.0, 0.0, 1.0]])
 
 
 def invert(m: np.ndarray) -> np.ndarray:

@@ -187,9 +187,9 @@ def test_class_names_settable(restore_classes):
 
 def test_class_map_lookups_out_of_range():
     classes = ma.ClassMap(["car", "foo", "pedestrian"])
-    ids = np.array([-2 ** 40, -1, 0, 1, 2, 3, 2 ** 40])
-    assert classes.to_core(ids).tolist() == [-1, -1, CLASS_INDEX["car"], -1, CLASS_INDEX["pedestrian"], -1, -1]
-    assert classes.to_core(ids.reshape(7, 1)).shape == (7, 1)
+    ids = np.array([-2 ** 63, -2 ** 40, -1, 0, 1, 2, 3, 2 ** 40, 2 ** 63 - 1])
+    assert classes.to_core(ids).tolist() == [-1, -1, -1, CLASS_INDEX["car"], -1, CLASS_INDEX["pedestrian"], -1, -1, -1]
+    assert classes.to_core(ids.reshape(9, 1)).shape == (9, 1)
     assert classes.to_wire(np.array([CLASS_INDEX["pedestrian"], CLASS_INDEX["car"]])).tolist() == [2, 0]
     assert classes.to_wire(np.array([], dtype=np.int64)).tolist() == []
     for bad in (CLASS_INDEX["bicycle"], -1, len(CLASS_INDEX)):
@@ -334,6 +334,21 @@ def test_camera_info_extrinsics_odometry_roundtrip(backend):
     np.testing.assert_allclose(pose.matrix, ego2global, atol=1e-9)
     assert (pose.frame_id, pose.child_frame_id) == ("map", "base_link")
     assert pose.stamp == pytest.approx(STAMP, abs=1e-6)
+
+
+def test_pose_matrix_is_the_vectorised_formula_bit_for_bit():
+    """pose_matrix (float arithmetic) = translation + quat_to_matrix's array path over q / np.linalg.norm(q)."""
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        t, q = rng.normal(size=3) * 10.0 ** rng.integers(-3, 6), rng.normal(size=4) * 10.0 ** rng.integers(-5, 5)
+        want = np.eye(4)
+        want[:3, :3] = ma.transforms.quat_to_matrix((q / np.linalg.norm(q))[None])[0]
+        want[:3, 3] = t
+        got = ma.transforms.pose_matrix(list(t), tuple(q), "x")
+        assert got.dtype == np.float64 and got.tobytes() == want.tobytes()
+    for bad, needle in (((1, 2), "expected 3 and 4"), ((1, 2, "a"), "not numeric"), ((1, 2, np.inf), "non-finite")):
+        with pytest.raises(ma.DecodeError, match=needle):
+            ma.transforms.pose_matrix(bad, (0, 0, 0, 1), "x")
 
 
 def test_calibration_decoders_reject_bad_messages():

@@ -148,6 +148,18 @@ def test_each_tick_builder_drop_is_reported_once_when_it_happens():
     assert pipe.drop_counts()["tick.no_pose"] == 1 and pipe.drop_counts()["tick.no_camera_info.CAM_FRONT"] == 1
 
 
+def test_each_buffer_drop_is_reported_under_its_reason():
+    reports = []
+    pipe = Pipeline(default_config(), PipelineSettings(cameras=("CAM_FRONT",), max_latency=0.3),
+                    report=lambda key, text, error: reports.append(key))
+    pipe.camera("CAM_FRONT", ma_decoded2d(10.0), now=10.0)
+    pipe.camera("CAM_FRONT", ma_decoded2d(10.0), now=10.01)                # the same stamp again
+    pipe.camera("CAM_BACK", ma_decoded2d(10.1), now=10.1)                  # not a configured camera
+    pipe.camera("CAM_FRONT", ma_decoded2d(float("nan")), now=10.2)
+    pipe.camera("CAM_FRONT", ma_decoded2d(-1.0), now=10.3)
+    assert reports == ["buffer.duplicate", "buffer.unknown_source", "buffer.bad_stamp", "buffer.implausible_stamp"]
+
+
 def ma_decoded2d(stamp: float):
     from fusion_poly_ros.core.types import Detections2D
     from msg_adapters.detections import Decoded2D

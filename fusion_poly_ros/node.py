@@ -26,7 +26,7 @@ import traceback  # noqa: E402
 from typing import Any, Callable, Sequence  # noqa: E402
 
 import rclpy  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import TransformStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
@@ -49,6 +49,7 @@ from msg_adapters.backend import get_msg_types  # noqa: E402
 from msg_adapters.calib import decode_camera_info, decode_extrinsics, decode_odometry  # noqa: E402
 from msg_adapters.classes import ClassMap  # noqa: E402
 from msg_adapters.detections import decode_detections2d, decode_detections3d  # noqa: E402
+from msg_adapters.diagnostics import Status, encode_diagnostics_cdr  # noqa: E402
 from msg_adapters.errors import DecodeError  # noqa: E402
 from msg_adapters.markers import MarkerPublisherState  # noqa: E402
 from msg_adapters.tracks import encode_tracks_cdr  # noqa: E402
@@ -439,13 +440,10 @@ class FusionPolyNode(Node):
                 self._busy.release()
         entries = [StatusEntry(e.name, e.level, e.message, dict(e.values)) for e in self._last_entries]
         self._add_watch(entries)
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        for e in entries:
-            msg.status.append(DiagnosticStatus(
-                level=bytes([e.level]), name=e.name, message=e.message, hardware_id=self.get_fully_qualified_name(),
-                values=[KeyValue(key=k, value=v) for k, v in e.values.items()]))
-        self.diagnostics_pub.publish(msg)
+        hardware_id = self.get_fully_qualified_name()
+        self.diagnostics_pub.publish(encode_diagnostics_cdr(
+            *self.get_clock().now().seconds_nanoseconds(),
+            [Status(e.level, e.name, e.message, hardware_id, e.values) for e in entries]))
 
     def _add_watch(self, entries: list[StatusEntry]) -> None:
         """Tick budget figures into the ticks status; WARN while a tick runs over budget or overran since the

@@ -118,3 +118,38 @@ class Reader:
 @functools.lru_cache(maxsize=None)
 def _struct(fmt: str) -> struct.Struct:
     return struct.Struct(fmt)
+
+
+class Writer:
+    """Builds CDR bytes (little endian, zero padding): alignment relative to the end of the encapsulation."""
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = [CDR_LE]
+        self._pos = 0
+
+    def pack(self, fmt: str, align: int, *values: Any) -> None:
+        """`values` in struct format `fmt` (no byte order in it) at the next `align`-aligned position."""
+        data = _PADDING[-self._pos % align] + _struct("<" + fmt).pack(*values)
+        self._parts.append(data)
+        self._pos += len(data)
+
+    def string(self, text: str) -> None:
+        """A string: uint32 length including the NUL, UTF-8 bytes, NUL."""
+        raw = text.encode()
+        data = _PADDING[-self._pos % 4] + _UINT32.pack(len(raw) + 1) + raw + b"\0"
+        self._parts.append(data)
+        self._pos += len(data)
+
+    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
+        """A std_msgs/Header."""
+        self.pack("iI", 4, sec, nanosec)
+        self.string(frame_id)
+
+    def getvalue(self) -> bytes:
+        """The message's bytes."""
+        return b"".join(self._parts)
+
+
+_PADDING = [b"\0" * n for n in range(8)]
+_UINT32 = struct.Struct("<I")
+CDR_LE = b"\0\1\0\0"        # encapsulation: CDR, little endian, no options

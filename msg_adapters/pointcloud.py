@@ -9,7 +9,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .backend import MsgTypes, from_time, make_header, time_parts
-from .cdr import Header, Reader
+from .cdr import CDR_LE, Header, Reader
 from .errors import DecodeError
 
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
@@ -85,8 +85,8 @@ def table_cdr(columns: Sequence[Column], n: int, rows: bytes, stamp: float, fram
     _, step, fields_cdr = _encoding(tuple(columns))
     sec, nanosec = time_parts(stamp)
     frame = str(frame_id).encode()
-    head = _CDR_HEADER + struct.pack("<iII", sec, nanosec, len(frame) + 1) + frame + b"\0"
-    head += b"\0" * (-(len(head) - len(_CDR_HEADER)) % 4)
+    head = CDR_LE + struct.pack("<iII", sec, nanosec, len(frame) + 1) + frame + b"\0"
+    head += b"\0" * (-(len(head) - len(CDR_LE)) % 4)
     return b"".join((head, struct.pack("<II", 1, n), fields_cdr, struct.pack("<III", step, step * n, len(rows)),
                      rows, b"\1"))
 
@@ -103,9 +103,6 @@ def table_rows(columns: Sequence[Column], values: Mapping[str, np.ndarray]) -> t
             raise ValueError(f"column {name!r} has {len(col)} rows, expected {n}")
         rows[name] = col
     return n, rows.tobytes()
-
-
-_CDR_HEADER = b"\0\1\0\0"      # CDR, little endian, no options
 
 
 @functools.lru_cache(maxsize=32)

@@ -418,6 +418,35 @@ def test_tables_from_cdr_bytes_with_any_padding():
         ma.decode_detections3d(bytes(blob))
 
 
+def diagnostic_array(types, sec, nanosec, statuses):
+    return types.new("diagnostic_msgs/msg/DiagnosticArray", header=types.new(
+        "std_msgs/msg/Header", stamp=types.new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)),
+        status=[types.new("diagnostic_msgs/msg/DiagnosticStatus",
+                          level=bytes([s.level]) if types.backend == "rclpy" else s.level, name=s.name,
+                          message=s.message, hardware_id=s.hardware_id,
+                          values=[types.new("diagnostic_msgs/msg/KeyValue", key=k, value=v)
+                                  for k, v in s.values.items()]) for s in statuses])
+
+
+def test_diagnostics_cdr_is_the_serialised_message():
+    """encode_diagnostics_cdr: rosbags' CDR of the DiagnosticArray byte for byte, rclpy's apart from its
+    (uninitialised) padding; rclpy reads it back as that message."""
+    from msg_adapters.diagnostics import Status, encode_diagnostics_cdr
+    cases = [[], [Status(0, "", "", "", {})],
+             [Status(2, "fusion_poly: drops", "3 dropped", "/fusion_poly", {"lidar.decode_error": "3", "a": ""}),
+              Status(1, "n", "wörld", "h1", {f"k{i}": "v" * i for i in range(9)}), Status(3, "xyz", "m", "", {})]]
+    rclpy_types, bag_types = ma.get_msg_types("rclpy"), ma.get_msg_types("rosbags")
+    for statuses in cases:
+        for sec, nanosec in ((0, 0), (1531883530, 412470000), (-5, 999_999_999)):
+            cdr = encode_diagnostics_cdr(sec, nanosec, statuses)
+            assert cdr == bag_types.serialize(diagnostic_array(bag_types, sec, nanosec, statuses))
+            msg = diagnostic_array(rclpy_types, sec, nanosec, statuses)
+            theirs = rclpy_types.serialize(msg)
+            assert len(theirs) == len(cdr)
+            assert all(cdr[k] == 0 for k in range(len(cdr)) if cdr[k] != theirs[k])
+            assert rclpy_types.deserialize(cdr, "diagnostic_msgs/msg/DiagnosticArray") == msg
+
+
 # ------------------------------------------------------------------------------------------- vision_msgs
 def test_vision_msgs_tracks_and_detections(vision_types):
     tracks = make_tracks()

@@ -20,6 +20,11 @@ from fusion_poly_ros.node_guard import ERROR, WARN, TickWatch, log_safely  # noq
 TYPES = get_msg_types("rclpy")
 
 
+def diagnostics_of(raw: bytes):
+    """The DiagnosticArray the node published (as CDR bytes)."""
+    return TYPES.deserialize(raw, "diagnostic_msgs/msg/DiagnosticArray")
+
+
 def make_node(ctx):
     return FusionPolyNode(context=ctx, parameter_overrides=[Parameter("cameras", value=["CAM_FRONT"])])
 
@@ -118,7 +123,7 @@ def test_tick_watch_counts_overruns_and_reports_a_tick_still_running(monkeypatch
 def test_a_tick_over_budget_is_reported_on_diagnostics_while_it_runs_and_after(context, monkeypatch):
     node = make_node(context)
     sent = []
-    monkeypatch.setattr(node.diagnostics_pub, "publish", sent.append)
+    monkeypatch.setattr(node.diagnostics_pub, "publish", lambda raw: sent.append(diagnostics_of(raw)))
     now = [500.0]
     monkeypatch.setattr("fusion_poly_ros.node_guard.time.monotonic", lambda: now[0])
 
@@ -150,7 +155,7 @@ def test_the_diagnostics_thread_publishes_while_a_callback_holds_the_node(contex
         Parameter("cameras", value=["CAM_FRONT"]), Parameter("diagnostics_period", value=0.05)])
     assert len(list(node.timers)) == 1                      # the poll timer only: no diagnostics timer
     sent: queue.Queue = queue.Queue()
-    monkeypatch.setattr(node.diagnostics_pub, "publish", sent.put)
+    monkeypatch.setattr(node.diagnostics_pub, "publish", lambda raw: sent.put(diagnostics_of(raw)))
     sent.get(timeout=20.0)                            # a first report with the node free: the counters
 
     def running_ms(msg) -> float:

@@ -1,6 +1,6 @@
 """The node's compute budget without DDS: the stream of `fusion-poly bench --node` (20 Hz LiDAR, 6 cameras at
-12 Hz, 100 Hz odometry, nuScenes density) deserialised, decoded and fed to the node's Pipeline in send order,
-on one pinned core. Prints the CPU the node would need per second of input (decoding and the pipeline), the
+12 Hz, 100 Hz odometry, nuScenes density) decoded from its CDR bytes (as the node does) and fed to the node's
+Pipeline in send order, on one pinned core. Prints the CPU the node would need per second of input (decoding and the pipeline), the
 ticks by kind, the pipeline's CPU per tick until its tracks are out (then, as the node, the settle of camera
 health's observation) and the tracker's stages as CPU ms per tick. A rate factor f is sustainable
 only if f times the CPU per second of input stays well below 1 s.
@@ -8,6 +8,7 @@ only if f times the CPU per second of input stays well below 1 s.
 usage: python tools/node_budget.py [--config C] [--seconds S] [--cpu N] [--warmup TICKS] [--pose-history S]
 """
 import argparse
+import importlib.util
 import time
 from collections import Counter
 
@@ -62,6 +63,8 @@ def main() -> None:
     for k in range(int(round(opts.pose_history * 100)), 0, -1):
         pipeline.poses.add(first.stamp - 0.01 * k, first.matrix)
     decode = {"odometry": decode_odometry, "lidar": decode_detections3d, "camera": decode_detections2d}
+    # as the node of the checkout decodes: from the CDR bytes (raw takes) where msg_adapters can, else messages
+    raw = importlib.util.find_spec("msg_adapters.cdr") is not None
     feed = {"odometry": lambda d, m: pipeline.odometry(d, m.at), "lidar": lambda d, m: pipeline.lidar(d, m.at),
             "camera": lambda d, m: pipeline.camera(m.source, d, m.at)}
     cpu, kinds, per_tick, per_settle, stages0 = Counter(), Counter(), [], [], None
@@ -69,7 +72,7 @@ def main() -> None:
     for m in stream.messages:
         kind = "odometry" if m.topic == topics.EGO_POSE else "lidar" if m.source == LIDAR else "camera"
         t0 = time.process_time()
-        decoded = decode[kind](types.deserialize(m.data, ROS_TYPES[kind]))
+        decoded = decode[kind](m.data if raw else types.deserialize(m.data, ROS_TYPES[kind]))
         t1 = time.process_time()
         done = feed[kind](decoded, m)
         t2 = time.process_time()

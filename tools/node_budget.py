@@ -8,7 +8,6 @@ only if f times the CPU per second of input stays well below 1 s.
 usage: python tools/node_budget.py [--config C] [--seconds S] [--cpu N] [--warmup TICKS] [--pose-history S]
 """
 import argparse
-import importlib.util
 import time
 from collections import Counter
 
@@ -63,8 +62,7 @@ def main() -> None:
     for k in range(int(round(opts.pose_history * 100)), 0, -1):
         pipeline.poses.add(first.stamp - 0.01 * k, first.matrix)
     decode = {"odometry": decode_odometry, "lidar": decode_detections3d, "camera": decode_detections2d}
-    # as the node of the checkout decodes: from the CDR bytes (raw takes) where msg_adapters can, else messages
-    raw = importlib.util.find_spec("msg_adapters.cdr") is not None
+    raw = _decodes_bytes(decode_odometry, first_pose.data)     # as the node of the checkout: raw takes, or not
     feed = {"odometry": lambda d, m: pipeline.odometry(d, m.at), "lidar": lambda d, m: pipeline.lidar(d, m.at),
             "camera": lambda d, m: pipeline.camera(m.source, d, m.at)}
     cpu, kinds, per_tick, per_settle, stages0 = Counter(), Counter(), [], [], None
@@ -102,6 +100,16 @@ def main() -> None:
           f"health's observation) mean {np.mean(per_settle):.2f}, p99 {np.percentile(per_settle, 99):.2f}")
     stages = {k: (v - (stages0 or {}).get(k, 0.0)) / ticks for k, v in pipeline.tracker_timings().items()}
     print("  stages (CPU ms per tick): " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
+
+
+def _decodes_bytes(decode, data: bytes) -> bool:
+    """Whether this checkout's decoders take CDR bytes (the node's raw takes) rather than messages only."""
+    from msg_adapters.errors import DecodeError
+    try:
+        decode(data)
+    except DecodeError:
+        return False
+    return True
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """The node's compute budget without DDS: the stream of `fusion-poly bench --node` (20 Hz LiDAR, 6 cameras at
 12 Hz, 100 Hz odometry, nuScenes density) decoded from its CDR bytes (as the node does) and fed to the node's
-Pipeline in send order, on one pinned core. Prints the CPU the node would need per second of input (decoding and the pipeline), the
-ticks by kind, the pipeline's CPU per tick until its tracks are out (then, as the node, the settle of camera
-health's observation) and the tracker's stages as CPU ms per tick. A rate factor f is sustainable
-only if f times the CPU per second of input stays well below 1 s.
+Pipeline in send order, on one pinned core. Prints the CPU the node would need per second of input (decoding and
+the pipeline), the ticks by kind, the pipeline's CPU per tick until its tracks are out (then, as the node, the
+settle of camera health's observation) and the tracker's stages as CPU ms per tick. A rate factor f is
+sustainable only if f times the CPU per second of input stays well below 1 s.
 
 usage: python tools/node_budget.py [--config C] [--seconds S] [--cpu N] [--warmup TICKS] [--pose-history S]
 """

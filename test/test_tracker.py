@@ -349,3 +349,19 @@ def test_reported_update_kinds():
     hits = trk.step(Tick(2.5, True))
     assert len(hits) == 0                                          # second missed sync tick: not reported
     assert trk.tracks.hits.tolist() == [5]                         # birth + mix + lidar + camera sync + async
+
+
+def test_one_tick_updates_stage_1_and_stage_2_matches_and_births_the_rest():
+    """Two cars, the second out of every camera's view at 0.5 s, and a third car new at 0.5 s: one tick updates
+    the first by its mix detection, the second by its pure 3D one, and births the third."""
+    cars = np.array([[10.0, -3.0, 0.8, 1.95, 4.6, 1.7, 0.0], [-20.0, 6.0, 0.8, 1.95, 4.6, 1.7, 0.0],
+                     [25.0, 8.0, 0.8, 1.95, 4.6, 1.7, 0.0]])
+    labels = np.full(3, CAR)
+    trk = FusionPolyTracker(default_config())
+    trk.step(sync_tick(0.0, cars[:2], labels[:2]))
+    trk.step(sync_tick(0.5, cars, labels, visible=np.array([True, False, True])))
+    tr = trk.tracks
+    assert tr.id.tolist() == [0, 1, 2]
+    assert [UpdateKind(int(k)) for k in tr.kind] == [UpdateKind.MIX, UpdateKind.LIDAR, UpdateKind.BIRTH]
+    assert tr.hits.tolist() == [2, 2, 1] and tr.miss.tolist() == [0, 0, 0]
+    np.testing.assert_allclose(tr.X[:2, :3], cars[:2, :3], atol=1e-6)       # updated onto unmoved boxes

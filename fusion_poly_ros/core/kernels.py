@@ -385,12 +385,13 @@ def _warm_frames() -> None:
 
 
 def _warm_motion() -> None:
-    """The tracker's Kalman kernels (motion_kernels.py), on one CV track."""
-    from .motion_kernels import predict_kernel, update_kernel
+    """The tracker's Kalman and output kernels (motion_kernels.py), on one CV track."""
+    from .motion_kernels import output_kernel, predict_kernel, update_kernel
     X, P, label = np.zeros((1, 13)), np.ones((1, 13, 13)), np.zeros(1, dtype=np.int64)
     model = label
     predict_kernel(X, P, label, model, np.ones((1, 13)), 0.1, 1.0, True)
     update_kernel(X, P, np.zeros(1, dtype=np.int64), np.zeros((1, 9)), label, model, np.ones((1, 9)))
+    output_kernel(X, label, model, np.zeros(1))
 
 
 @njit(cache=True)

@@ -23,7 +23,7 @@ from fusion_poly_ros.core.types import CLASSES
 
 __all__ = [
     "MODELS", "STATE_DIM", "MEAS_DIM", "YAW_INDEX", "OMEGA_EPS", "BETA_EPS",
-    "init_state", "init_rows", "predict", "measure", "to_output", "to_output_rows", "noise",
+    "init_state", "init_rows", "predict", "measure", "to_output", "to_output_rows", "bicycle_slip", "noise",
     "kf_predict_cov", "kf_update", "wrap_angle",
 ]
 
@@ -339,13 +339,18 @@ def to_output_rows(models: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.nd
     any D at least their model's dimension. The same values as `to_output` per model."""
     models, X = np.asarray(models), np.asarray(X, dtype=np.float64)
     yaw = X[np.arange(len(X)), _YAW_COLUMNS[models]]
+    ang = yaw + bicycle_slip(models, X)
+    heading = X[:, 6, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    return np.column_stack([X[:, :6], yaw]), np.where(_LINEAR[models, None], X[:, 6:8], heading)
+
+
+def bicycle_slip(models: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """(N,) the slip angle of the bicycle rows of X (N, D) (models (N,) indices into MODELS), 0 elsewhere."""
     slip = np.zeros(len(X))
     bicycle = models == _BICYCLE
     if bicycle.any():
         slip[bicycle] = _slip(X[bicycle])
-    ang = yaw + slip
-    heading = X[:, 6, None] * np.column_stack([np.cos(ang), np.sin(ang)])
-    return np.column_stack([X[:, :6], yaw]), np.where(_LINEAR[models, None], X[:, 6:8], heading)
+    return slip
 
 
 def noise(model: str, class_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -3,6 +3,7 @@ kernels.warm_up).
 
 `predict_kernel`: each row's motion-model step (motion.py), its Jacobian F and P <- F P F' + Q, in place.
 `update_kernel`: the 3D box update of chosen rows (kalman.kf_update with motion.measure), in place.
+`output_kernel`: the boxes and velocities of chosen rows (motion.to_output_rows), the bicycle slip given.
 The numpy functions of motion.py and kalman.py stay the reference (the tests compare against them): the same
 expressions in the same order, but products, the 9 x 9 solve and sin / cos / tan / arctan round differently
 from numpy's BLAS, LAPACK and SIMD loops, so the results agree to rounding (relative ~1e-13), not bit for bit.
@@ -15,11 +16,16 @@ import numpy as np
 from numba import njit
 
 from .kernels import _solve_in_place
-from .motion import BETA_EPS, MEAS_DIM, MODELS, OMEGA_EPS, REAR_RATIO, SLIP_RATIO, STATE_DIM
+from .motion import BETA_EPS, MEAS_DIM, MODELS, OMEGA_EPS, REAR_RATIO, SLIP_RATIO, STATE_DIM, YAW_INDEX
 
 CV, CA, CTRV, CTRA, BICYCLE = (MODELS.index(m) for m in ("CV", "CA", "CTRV", "CTRA", "BICYCLE"))
 DIMS = np.array([STATE_DIM[m] for m in MODELS], dtype=np.int64)
+YAWS = np.array([YAW_INDEX[m] for m in MODELS], dtype=np.int64)
 # measurement rows of the linear models: z = X[:, rows]
+# per model, the rows of its Jacobian F that its step writes (ascending; the others stay identity rows)
+_MOVED = {CV: (0, 1, 8), CA: (0, 1, 2, 6, 7, 8), CTRV: (0, 1, 7), CTRA: (0, 1, 6, 8), BICYCLE: (0, 1, 6, 7, 8)}
+N_MOVED = np.array([len(_MOVED[m]) for m in range(len(MODELS))], dtype=np.int64)
+MOVED_ROWS = np.array([_MOVED[m] + (0,) * (6 - len(_MOVED[m])) for m in range(len(MODELS))], dtype=np.int64)
 _LINEAR_ROWS = np.array([[0, 1, 2, 3, 4, 5, 6, 7, 9], [0, 1, 2, 3, 4, 5, 6, 7, 12]], dtype=np.int64)
 
 
@@ -163,34 +169,45 @@ def predict_kernel(X, P, label, class_model, q, dt, q_scale, grow) -> None:
         else:
             _bicycle_step(x, dt, F)
         if grow:
-            _sandwich(F, P[r], d, A, cols, nnz)
+            _sandwich(F, P[r], d, MOVED_ROWS[model, :N_MOVED[model]], A, cols, nnz)
             for i in range(d):
                 P[r, i, i] += q[label[r], i] * q_scale
 
 
 @njit(cache=True)
-def _sandwich(F, P, d: int, A, cols, nnz) -> None:
-    """P[:d, :d] <- F P F' over F's nonzero entries only (F is the identity but for a few terms): the sums of
-    the dense products without their zero terms. A (D, D), cols (D, D) and nnz (D,) are scratch."""
-    for i in range(d):
-        c = 0
-        for k in range(d):
-            if F[i, k] != 0.0:
-                cols[i, c] = k
+def _sandwich(F, P, d: int, moved, A, cols, nnz) -> None:
+    """P[:d, :d] <- F P F' over F's nonzero entries only: the sums of the dense products without their zero
+    terms. F is the identity but for the rows `moved` (ascending); an identity row leaves its row of F P and
+    its column of the result as they are, so only the moved rows, then the moved columns, are recomputed.
+    A (D, D), cols (D, D) and nnz (D,) are scratch."""
+    k = len(moved)
+    for t in range(k):
+        i, c = moved[t], 0
+        for j in range(d):
+            if F[i, j] != 0.0:
+                cols[t, c] = j
                 c += 1
-        nnz[i] = c
-    for i in range(d):
+        nnz[t] = c
+    for t in range(k):                                   # the moved rows of F P
+        i = moved[t]
         for j in range(d):
             acc = 0.0
-            for t in range(nnz[i]):
-                acc += F[i, cols[i, t]] * P[cols[i, t], j]
-            A[i, j] = acc
-    for i in range(d):
+            for s in range(nnz[t]):
+                acc += F[i, cols[t, s]] * P[cols[t, s], j]
+            A[t, j] = acc
+    for t in range(k):
         for j in range(d):
+            P[moved[t], j] = A[t, j]
+    for t in range(k):                                   # the moved columns of (F P) F'
+        j = moved[t]
+        for i in range(d):
             acc = 0.0
-            for t in range(nnz[j]):
-                acc += A[i, cols[j, t]] * F[j, cols[j, t]]
-            P[i, j] = acc
+            for s in range(nnz[t]):
+                acc += P[i, cols[t, s]] * F[j, cols[t, s]]
+            A[t, i] = acc
+    for t in range(k):
+        for i in range(d):
+            P[i, moved[t]] = A[t, i]
 
 
 @njit(cache=True)
@@ -287,3 +304,24 @@ def _nonzeros(H, d: int, cols, n_cols, rows, n_rows) -> None:
                 n_cols[m] += 1
                 rows[k, n_rows[k]] = m
                 n_rows[k] += 1
+
+
+@njit(cache=True)
+def output_kernel(X, rows, models, slip):
+    """motion.to_output_rows of the states X[rows]: boxes (n, 7) and velocities (n, 2); models (n,) the rows'
+    models, slip (n,) their slip angles (motion.bicycle_slip: numpy's tan and arctan, 0 off the bicycle model).
+    The same values as the numpy function (elementwise; cos and sin are the C library's in both)."""
+    n = len(rows)
+    boxes, velocity = np.empty((n, 7)), np.empty((n, 2))
+    for k in range(n):
+        x, m = X[rows[k]], models[k]
+        yaw = x[YAWS[m]]
+        for i in range(6):
+            boxes[k, i] = x[i]
+        boxes[k, 6] = yaw
+        if m == CV or m == CA:
+            velocity[k, 0], velocity[k, 1] = x[6], x[7]
+        else:
+            ang = yaw + slip[k]
+            velocity[k, 0], velocity[k, 1] = x[6] * np.cos(ang), x[6] * np.sin(ang)
+    return boxes, velocity

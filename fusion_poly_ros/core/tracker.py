@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 
 from . import kernels, motion
-from .motion_kernels import predict_kernel, update_kernel
+from .motion_kernels import output_kernel, predict_kernel, update_kernel
 from .config import TrackerConfig
 from .facm import match_3d, match_projected, project_tracks
 from .camera_update import CameraUpdateSettings, RowViews, image_update_rows
@@ -211,20 +211,25 @@ class FusionPolyTracker:
             raw = [np.concatenate(raw)]
         free = np.ones(len(self.tracks), dtype=bool)
         prior = self._prior                                        # unmatched tracks keep it through the stages
+        rows, cols, kinds, start = [], [], [], 0                   # the matches, rows of all groups' detections
+        for stage, (d, _, _, limit, kind) in enumerate(groups, start=1):
+            r, c = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw.facm)
+            free[c] = False
+            rows.append(r + start)
+            cols.append(c)
+            kinds.append(np.full(len(r), kind, np.int8))
+            start += len(d)
+        dets = _concat(*(g[0] for g in groups))
+        s2d, cov = (np.concatenate([g[i] for g in groups]) for i in (1, 2))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
         self._lidar_box = np.full((len(self.tracks), 7), np.nan)  # per track: the raw 3D box that updated it
-        births = []                                                # per group: its unmatched detections
-        for stage, (d, s2d, cov, limit, kind) in enumerate(groups, start=1):
-            rows, cols = self._timed(f"stage{stage}", self._stage_3d, d, prior[0], free, limit, sw.facm)
-            self._lidar_box[cols] = raw[stage - 1][rows]
-            self._timed("update", self._update_3d, cols, d.subset(rows), s2d[rows], kind)
-            free[cols] = False
-            unmatched = np.ones(len(d), dtype=bool)
-            unmatched[rows] = False
-            births.append((d.subset(unmatched), s2d[unmatched], cov[unmatched]))
+        self._lidar_box[cols] = np.concatenate(raw)[rows]
+        self._timed("update", self._update_3d, cols, dets.subset(rows), s2d[rows], np.concatenate(kinds))
         if sw.facm:
             self._timed("stage3", self._stage_2d, tick, cameras, fused.pure2d, prior, free, p.theta_tm, True)
-        dets, s2d, cov = zip(*births)                              # one birth call, the groups in order
-        self._birth(_concat(*dets), np.concatenate(s2d), np.concatenate(cov))
+        unmatched = np.ones(len(dets), dtype=bool)                 # one birth call, the groups in order
+        unmatched[rows] = False
+        self._birth(dets.subset(unmatched), s2d[unmatched], cov[unmatched])
 
     def _refine(self, mix: Detections3D, box2d: np.ndarray, camera: np.ndarray,
                 cameras: tuple[CameraView, ...]) -> Detections3D:
@@ -307,7 +312,8 @@ class FusionPolyTracker:
         return projected
 
     # ----------------------------------------------------------------- updates
-    def _update_3d(self, rows: np.ndarray, dets: Detections3D, s2d: np.ndarray, kind: UpdateKind) -> None:
+    def _update_3d(self, rows: np.ndarray, dets: Detections3D, s2d: np.ndarray, kind: np.ndarray) -> None:
+        """The 3D updates of tracks `rows` (distinct) by `dets`, each row's UpdateKind in `kind`."""
         if not len(rows):
             return
         tr = self.tracks
@@ -355,7 +361,7 @@ class FusionPolyTracker:
         self.stats["camera_motion_gated"] += int(res.gated.sum())
         self.stats["camera_motion_unmeasured"] += int(res.unmeasured.sum())
 
-    def _record_hit(self, rows: np.ndarray, kind: UpdateKind) -> None:
+    def _record_hit(self, rows: np.ndarray, kind: UpdateKind | np.ndarray) -> None:
         tr = self.tracks
         tr.hits[rows] += 1
         tr.miss[rows] = 0
@@ -408,7 +414,8 @@ class FusionPolyTracker:
     def _track_output(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Boxes (n, 7) and velocities (n, 2) of tracks `idx`."""
         tr = self.tracks
-        return motion.to_output_rows(self._class_model[tr.label[idx]], tr.X[idx])
+        models = self._class_model[tr.label[idx]]
+        return output_kernel(tr.X, idx, models, motion.bicycle_slip(models, tr.X[idx]))
 
     def _noise_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per class, of its motion model: the diagonals of Q (C, DMAX), R (C, 9) and P0 (C, DMAX), zero past

@@ -1,9 +1,12 @@
 """Coverage decisions on constructed scenes, and how uncovered detections and tracks are judged."""
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from fusion_poly_ros.core.config import default_config, from_dict
 from fusion_poly_ros.core.coverage import covered
+from fusion_poly_ros.core.projection import project_into
+from fusion_poly_ros.core.types import CameraView
 from fusion_poly_ros.core.tracker import FusionPolyTracker
 from fusion_poly_ros.core.types import CLASS_INDEX, Tick
 from fusion_poly_ros.bags import layout
@@ -49,6 +52,40 @@ def test_the_full_rig_covers_all_around_and_no_camera_covers_nothing():
     assert not covered(boxes, ()).any()
     without_back = tuple(c for c in rig if c.name != "CAM_BACK")        # its messages stopped
     assert covered(boxes, without_back).tolist() == [True, False, True, True, False]
+
+
+def _random_boxes(n, rng):
+    """Boxes all around the ego and above it, near and far, some tiny, some huge, some cut by camera planes."""
+    boxes = np.empty((n, 7))
+    boxes[:, :2] = rng.uniform(-60, 60, (n, 2)) * rng.choice([0.05, 1.0], (n, 1))
+    boxes[:, 2] = rng.uniform(-3, 12, n)
+    boxes[:, 3:6] = rng.uniform(0.0, 12.0, (n, 3)) * rng.choice([0.01, 1.0], (n, 1))
+    boxes[:, 6] = rng.uniform(-4, 4, n)
+    return boxes
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_covered_equals_any_valid_projection(seed):
+    """The compiled coverage against what it replaced, project_into's validity in any camera: the rig, a rig
+    moved and turned, one camera, a camera with a non-standard K (no side culling) and a tiny image."""
+    rng = np.random.default_rng(seed)
+    boxes = _random_boxes(3000, rng)
+    rig = cameras_at(0.0, np.zeros((0, 7)), np.zeros(0, int))
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("z", 0.7).as_matrix()
+    pose[:3, 3] = [3.0, -2.0, 0.0]
+    moved = cameras_at(0.0, np.zeros((0, 7)), np.zeros(0, int), ego2world=pose)
+    front = _front_only()[0]
+    skew = CameraView("SKEW", 0.0, front.K + np.array([[0, 0, 0], [0, 0, 0], [1e-4, 0, 0]]), front.world_to_cam,
+                      front.width, front.height, front.dets)
+    tiny = CameraView("TINY", 0.0, front.K, front.world_to_cam, 3, 2, front.dets)
+    for cameras in (rig, moved, rig[:1], (skew,), (tiny,), (tiny, skew) + rig[3:]):
+        expect = project_into(boxes, cameras)[1].any(axis=0)
+        assert np.array_equal(covered(boxes, cameras), expect)
+    assert covered(np.zeros((0, 7)), rig).shape == (0,)
+    wall = np.array([[10.0, 0.0, 0.8, 200.0, 1.0, 60.0, 0.0]])    # fills CAM_FRONT's image, every corner outside
+    front = _front_only()
+    assert covered(wall, front).tolist() == project_into(wall, front)[1][0].tolist() == [True]
 
 
 def test_a_low_scoring_bicycle_survives_only_where_no_camera_could_confirm_it():

@@ -11,16 +11,20 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .projection import project_into
+from .kernels import covered_kernel
+from .projection import BOX_EDGES, camera_arrays
 from .types import CameraView
 
 
-def covered(boxes: np.ndarray, cameras: Sequence[CameraView], integer: bool = False) -> np.ndarray:
-    """(N,) bool: box n (world frame, (N, 7)) projects validly into at least one of `cameras`."""
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+def covered(boxes: np.ndarray, cameras: Sequence[CameraView]) -> np.ndarray:
+    """(N,) bool: box n (world frame, (N, 7)) projects validly into at least one of `cameras` (the validity of
+    projection.project_into, camera by camera until one holds: `kernels.covered_kernel`)."""
+    boxes = np.ascontiguousarray(boxes, dtype=np.float64).reshape(-1, 7)
     if not len(cameras) or not len(boxes):
         return np.zeros(len(boxes), dtype=bool)
-    return project_into(boxes, cameras, integer)[1].any(axis=0)
+    K, T, size = camera_arrays(cameras)
+    yaw = boxes[:, 6]
+    return covered_kernel(boxes, np.cos(yaw), np.sin(yaw), K, T, size, BOX_EDGES)
 
 
 def covered_from_valid(valid: np.ndarray) -> np.ndarray:

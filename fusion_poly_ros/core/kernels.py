@@ -366,6 +366,7 @@ def warm_up() -> None:
                         np.eye(3)[None], np.eye(4)[None], np.eye(3)[None], 1.0, 0.1)
     _warm_motion()
     _warm_frames()
+    covered_kernel(np.ones((1, 7)), np.ones(1), np.zeros(1), np.eye(3)[None], np.eye(4)[None], size, BOX_EDGES)
     _warm = True
 
 
@@ -1182,3 +1183,40 @@ def rows_valid_kernel(boxes, velocity, score, label, n_classes, image) -> bool:
         elif not (boxes[r, 3] > 0 and boxes[r, 4] > 0 and boxes[r, 5] > 0):
             return False
     return True
+
+
+# ---------------------------------------------------------------- camera coverage of boxes (coverage.covered)
+
+@njit(cache=True)
+def covered_kernel(b, cos, sin, K, T, size, edges):
+    """`coverage.covered`: whether box n of b (N, 7) (yaw cosines and sines (N,)) projects validly into at least
+    one camera (K (C, 3, 3), world -> camera T (C, 4, 4), image sizes (C, 2)): `project_kernel`'s validity (not
+    culled, every corner in front, the hull of the corners' images meets the image), camera by camera, for the
+    boxes no earlier camera holds. A corner inside the image settles the last (the clip keeps it); only
+    otherwise does the clip (`_clip_row`) decide. Returns (N,) bool."""
+    C, N = K.shape[0], b.shape[0]
+    out = np.zeros(N, dtype=np.bool_)
+    planes, normals, offsets = np.zeros((3, 3)), np.empty((3, 3)), np.empty(3)
+    scratch = _clip_scratch(8, len(edges))
+    pc, uv, box = np.empty((3, 8)), np.empty((2, 8)), np.empty(4)
+    for c in range(C):
+        _cull_planes(K[c], T[c], size[c, 0], planes, normals, offsets)
+        for n in range(N):
+            if out[n] or not _may_meet(normals, offsets, b[n], cos[n], sin[n]):
+                continue
+            front = True
+            for p in range(8):
+                wx, wy, wz = _world_corner(b[n], cos[n], sin[n], p)
+                for i in range(3):
+                    pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
+                front &= pc[2, p] > 0
+            if not front:
+                continue
+            inside = False
+            for p in range(8):
+                depth = K[c, 2, 0] * pc[0, p] + K[c, 2, 1] * pc[1, p] + K[c, 2, 2] * pc[2, p]
+                for i in range(2):
+                    uv[i, p] = (K[c, i, 0] * pc[0, p] + K[c, i, 1] * pc[1, p] + K[c, i, 2] * pc[2, p]) / depth
+                inside |= (uv[0, p] >= 0) & (uv[0, p] <= size[c, 0]) & (uv[1, p] >= 0) & (uv[1, p] <= size[c, 1])
+            out[n] = inside or _clip_row(uv, size[c], edges, box, scratch)
+    return out

@@ -261,7 +261,7 @@ class FusionPolyTracker:
         """Which predicted tracks (their `boxes`) a tick camera could see (all with the coverage switch off)."""
         if not self.cfg.switches.coverage:
             return np.ones(len(boxes), bool)
-        return covered(boxes, cameras, self.cfg.official.integer_pixels)
+        return covered(boxes, cameras)
 
     def _async(self, tick: Tick, cameras: tuple[CameraView, ...]) -> None:
         if self.cfg.switches.facm:

@@ -136,43 +136,57 @@ def clip_bounds_kernel(pts, size, edges):
 
 @njit(cache=True)
 def _clip_scratch(npts: int, s: int):
-    """`_clip_row`'s scratch for hulls of `npts` points and `s` box edges."""
+    """`_border_bounds`' scratch (values, keep, t, d as `_candidates` takes them) for hulls of `npts` points and
+    `s` box edges."""
     return (np.empty((2, npts + 2 + 2 * s)), np.empty((2, npts + 2 + 2 * s), dtype=np.bool_), np.empty((2, 2, s)),
-            np.empty((2, s)), np.ones(npts, dtype=np.bool_), np.empty(4))
+            np.empty((2, s)))
 
 
 @njit(cache=True)
 def _clip_row(pts, size, edges, out, scratch) -> bool:
     """One row of `clip_bounds_kernel`: the bounds of hull(pts (2, P)) ∩ image written to out (4,) if the hull
-    meets the image (out is left alone otherwise), and whether it does. scratch: values, keep, t, d as
-    `_candidates` takes them, P ones and a (4,) box."""
-    values, keep, t, d, everywhere, box = scratch
-    for c in range(2):
-        box[c] = _masked_extreme(pts[c], everywhere, False)
-        box[2 + c] = _masked_extreme(pts[c], everywhere, True)
-    ok, inside = True, True
-    for c in range(2):
-        ok &= not ((box[c] > size[c]) | (box[2 + c] < 0))
-        inside &= (box[c] >= 0) & (box[2 + c] <= size[c])
-    if ok and not inside:
-        _candidates(pts, size, edges, values, keep, t, d)
-        for c in range(2):
-            box[c] = _masked_extreme(values[c], keep[c], False)
-            box[2 + c] = _masked_extreme(values[c], keep[c], True)
-        ok = np.isfinite(box[0])
-    if ok:
-        out[:] = box
-    return ok
+    meets the image (out is left alone otherwise), and whether it does (scratch: `_clip_scratch`)."""
+    values, keep, t, d = scratch
+    u0, v0, u1, v1 = _point_bounds(pts)
+    meets, inside = _meets_inside(u0, v0, u1, v1, size[0], size[1])
+    if meets and not inside:
+        meets, u0, v0, u1, v1 = _border_bounds(pts, size, edges, values, keep, t, d)
+    if meets:
+        out[0], out[1], out[2], out[3] = u0, v0, u1, v1
+    return meets
 
 
 @njit(cache=True)
-def _masked_extreme(values, keep, upper: bool) -> float:
-    """np.min (upper False) or np.max of `values` where `keep`, inf / -inf elsewhere (NaN if any kept is)."""
-    best = -np.inf if upper else np.inf
-    for i in range(len(values)):
-        if keep[i]:
-            best = _nan_max(best, values[i]) if upper else _nan_min(best, values[i])
-    return best
+def _meets_inside(u0, v0, u1, v1, w, h):
+    """Whether the bounds [u0, u1] x [v0, v1] of a hull's points may meet the image [0, w] x [0, h] (NaN bounds
+    may), and whether they lie inside it."""
+    meets = not ((u0 > w) | (u1 < 0)) and not ((v0 > h) | (v1 < 0))
+    inside = (u0 >= 0) & (u1 <= w) & (v0 >= 0) & (v1 <= h)
+    return meets, inside
+
+
+@njit(cache=True)
+def _border_bounds(pts, size, edges, values, keep, t, d):
+    """The bounds of hull(pts (2, P)) ∩ image for a hull crossing the image border: the extremes of the clip's
+    `_candidates` (scratch values, keep, t, d). Returns (meets, u0, v0, u1, v1)."""
+    _candidates(pts, size, edges, values, keep, t, d)
+    u0, v0, u1, v1 = np.inf, np.inf, -np.inf, -np.inf
+    for i in range(values.shape[1]):
+        if keep[0, i]:
+            u0, u1 = _nan_min(u0, values[0, i]), _nan_max(u1, values[0, i])
+        if keep[1, i]:
+            v0, v1 = _nan_min(v0, values[1, i]), _nan_max(v1, values[1, i])
+    return np.isfinite(u0), u0, v0, u1, v1
+
+
+@njit(cache=True)
+def _point_bounds(pts):
+    """np.min and np.max per coordinate of points pts (2, P) (NaN where any is): (u0, v0, u1, v1)."""
+    u0, v0, u1, v1 = np.inf, np.inf, -np.inf, -np.inf
+    for p in range(pts.shape[1]):
+        u0, u1 = _nan_min(u0, pts[0, p]), _nan_max(u1, pts[0, p])
+        v0, v1 = _nan_min(v0, pts[1, p]), _nan_max(v1, pts[1, p])
+    return u0, v0, u1, v1
 
 
 @njit(cache=True)
@@ -707,34 +721,56 @@ def project_kernel(b, cos, sin, K, T, size, edges):
     camera) or C, the cosines and sines of their yaws (G, N), K (C, 3, 3), world -> camera T (C, 4, 4), image
     sizes (C, 2) and the box edges. Per camera, box pairs that certainly miss the image (`_may_meet`) are skipped;
     the others have their corners (as geometry.corners) moved into the camera frame and, when all are in front,
-    projected and clipped (`_clip_row`). Products are written out: equal to the numpy expressions to rounding.
+    projected; boxes inside the image keep their corners' bounds, those crossing its border are clipped
+    (`_border_bounds`). Products are written out: equal to the numpy expressions to rounding. The per-pair path
+    passes only scalars and tuples to helpers (an array argument costs a reference count update).
     Returns boxes (C, N, 4) (-1 where invalid) and valid (C, N)."""
     C, N = K.shape[0], b.shape[1]
     out = np.full((C, N, 4), -1.0)
     valid = np.zeros((C, N), dtype=np.bool_)
-    scratch = _clip_scratch(8, len(edges))
+    values, keep, t, d = _clip_scratch(8, len(edges))
     planes, normals, offsets = np.zeros((3, 3)), np.empty((3, 3)), np.empty(3)
-    pc, uv = np.empty((3, 8)), np.empty((2, 8))
+    uv = np.empty((2, 8))
     for c in range(C):
         _cull_planes(K[c], T[c], size[c, 0], planes, normals, offsets)
+        cull = _plane_rows(normals, offsets)
+        g = c if b.shape[0] > 1 else 0
+        w, h = size[c, 0], size[c, 1]
         for n in range(N):
-            g = c if b.shape[0] > 1 else 0
-            if not _may_meet(normals, offsets, b[g, n], cos[g, n], sin[g, n]):
+            box = (b[g, n, 0], b[g, n, 1], b[g, n, 2], b[g, n, 3], b[g, n, 4], b[g, n, 5])
+            co, si = cos[g, n], sin[g, n]
+            if not _may_meet(cull, box, co, si):
                 continue
             front = True
+            u0, v0, u1, v1 = np.inf, np.inf, -np.inf, -np.inf
             for p in range(8):
-                wx, wy, wz = _world_corner(b[g, n], cos[g, n], sin[g, n], p)
-                for i in range(3):
-                    pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
-                front &= pc[2, p] > 0
+                wx, wy, wz = _world_corner(box, co, si, p)
+                x = T[c, 0, 0] * wx + T[c, 0, 1] * wy + T[c, 0, 2] * wz + T[c, 0, 3]
+                y = T[c, 1, 0] * wx + T[c, 1, 1] * wy + T[c, 1, 2] * wz + T[c, 1, 3]
+                z = T[c, 2, 0] * wx + T[c, 2, 1] * wy + T[c, 2, 2] * wz + T[c, 2, 3]
+                front &= z > 0
+                depth = K[c, 2, 0] * x + K[c, 2, 1] * y + K[c, 2, 2] * z
+                uv[0, p] = (K[c, 0, 0] * x + K[c, 0, 1] * y + K[c, 0, 2] * z) / depth
+                uv[1, p] = (K[c, 1, 0] * x + K[c, 1, 1] * y + K[c, 1, 2] * z) / depth
+                u0, u1 = _nan_min(u0, uv[0, p]), _nan_max(u1, uv[0, p])
+                v0, v1 = _nan_min(v0, uv[1, p]), _nan_max(v1, uv[1, p])
             if not front:
                 continue
-            for p in range(8):
-                depth = K[c, 2, 0] * pc[0, p] + K[c, 2, 1] * pc[1, p] + K[c, 2, 2] * pc[2, p]
-                for i in range(2):
-                    uv[i, p] = (K[c, i, 0] * pc[0, p] + K[c, i, 1] * pc[1, p] + K[c, i, 2] * pc[2, p]) / depth
-            valid[c, n] = _clip_row(uv, size[c], edges, out[c, n], scratch)
+            meets, inside = _meets_inside(u0, v0, u1, v1, w, h)
+            if meets and not inside:
+                meets, u0, v0, u1, v1 = _border_bounds(uv, size[c], edges, values, keep, t, d)
+            if meets:
+                out[c, n, 0], out[c, n, 1], out[c, n, 2], out[c, n, 3] = u0, v0, u1, v1
+                valid[c, n] = True
     return out, valid
+
+
+@njit(cache=True)
+def _plane_rows(normals, offsets):
+    """The cull's planes as a tuple of rows (nx, ny, nz, offset)."""
+    return ((normals[0, 0], normals[0, 1], normals[0, 2], offsets[0]),
+            (normals[1, 0], normals[1, 1], normals[1, 2], offsets[1]),
+            (normals[2, 0], normals[2, 1], normals[2, 2], offsets[2]))
 
 
 @njit(cache=True)
@@ -765,15 +801,15 @@ def _cull_planes(K, T, width, planes, normals, offsets) -> None:
 
 
 @njit(cache=True)
-def _may_meet(normals, offsets, b, co, si) -> bool:
-    """False only where box b (7,) certainly misses the image: a corner certainly behind the camera, or every
-    corner certainly past one side. A box's extent along normal k is half |n . l-axis| l + |n . w-axis| w +
-    |n_z| h; the test is centre -/+ extent against a margin of 1e-9 (|centre| + extent) + 1e-9, so that the exact
-    test decides every borderline box."""
+def _may_meet(cull, box, co, si) -> bool:
+    """False only where box (x, y, z, w, l, h) certainly misses the image: a corner certainly behind the camera,
+    or every corner certainly past one side (`cull`: the rows of `_plane_rows`). A box's extent along normal k is
+    half |n . l-axis| l + |n . w-axis| w + |n_z| h; the test is centre -/+ extent against a margin of
+    1e-9 (|centre| + extent) + 1e-9, so that the exact test decides every borderline box."""
     for k in range(3):
-        nx, ny, nz = normals[k, 0], normals[k, 1], normals[k, 2]
-        extent = 0.5 * (abs(nx * co + ny * si) * b[4] + abs(ny * co - nx * si) * b[3] + abs(nz) * b[5])
-        ctr = nx * b[0] + ny * b[1] + nz * b[2] + offsets[k]
+        nx, ny, nz, offset = cull[k]
+        extent = 0.5 * (abs(nx * co + ny * si) * box[4] + abs(ny * co - nx * si) * box[3] + abs(nz) * box[5])
+        ctr = nx * box[0] + ny * box[1] + nz * box[2] + offset
         margin = 1e-9 * (abs(ctr) + extent) + 1e-9
         if (ctr - extent < -margin) if k == 0 else (ctr + extent < -margin):
             return False

@@ -23,7 +23,6 @@ from .geometry import _CORNER_SIGNS
 # bound b of an image box [x1, y1, x2, y2]: its coordinate (u or v), the other one, and its sign
 _COORD = (0, 1, 0, 1)
 _SIGN = (-1.0, -1.0, 1.0, 1.0)
-_EVERY_CORNER = np.ones(8, dtype=np.bool_)
 
 
 @njit(cache=True)
@@ -51,15 +50,16 @@ def clipped_bounds_kernel(pix, KR, size, exact, edges):
     dbox = np.empty((m, 4, 3))
     uv = np.empty((2, 8))
     depth = np.empty(8)
+    clip = _clip_scratch(8, len(edges))
     for n in range(m):
-        valid[n] = _clipped_bounds_row(pix[n], KR[n], size[n], exact[n], edges, box[n], dbox[n], uv, depth)
+        valid[n] = _clipped_bounds_row(pix[n], KR[n], size[n], exact[n], edges, box[n], dbox[n], uv, depth, clip)
     return box, valid, dbox
 
 
 @njit(cache=True)
-def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bool:
-    """One row of `clipped_bounds_kernel`: writes box (4,) and dbox (4, 3) (scratch uv (2, 8), depth (8,));
-    returns whether it is valid."""
+def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth, clip) -> bool:
+    """One row of `clipped_bounds_kernel`: writes box (4,) and dbox (4, 3) (scratch uv (2, 8), depth (8,) and
+    `_clip_scratch`); returns whether it is valid."""
     front = True
     for p in range(8):
         depth[p] = pix[2, p]
@@ -67,9 +67,11 @@ def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bo
     for c in range(2):
         for p in range(8):
             uv[c, p] = pix[c, p] / depth[p]
+    u_min, u_max = _arg_bounds(uv, 0)
+    v_min, v_max = _arg_bounds(uv, 1)
+    corner = (u_min, v_min, u_max, v_max)
     for b in range(4):
-        c = _COORD[b]
-        at = _arg_extreme(uv[c], _EVERY_CORNER, b >= 2)
+        c, at = _COORD[b], corner[b]
         box[b] = uv[c, at]
         for k in range(3):
             dbox[b, k] = (KR[c, k] - box[b] * KR[2, k]) / depth[at]
@@ -78,8 +80,23 @@ def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bo
         inside &= (box[c] >= 0) & (box[2 + c] <= size[c])
         overlaps &= (box[c] <= size[c]) & (box[2 + c] >= 0)
     if front and not inside and exact and overlaps:
-        return _cut_bounds(uv, depth, KR, size, edges, box, dbox)
+        return _cut_bounds(uv, depth, KR, size, edges, box, dbox, clip)
     return inside
+
+
+@njit(cache=True)
+def _arg_bounds(uv, c):
+    """`_arg_extreme` of row c of uv over every point: (argmin, argmax), both the first NaN if there is one."""
+    low, high = 0, 0
+    for p in range(uv.shape[1]):
+        v = uv[c, p]
+        if v != v:
+            return p, p
+        if v < uv[c, low]:
+            low = p
+        if v > uv[c, high]:
+            high = p
+    return low, high
 
 
 @njit(cache=True)
@@ -190,16 +207,13 @@ def _point_bounds(pts):
 
 
 @njit(cache=True)
-def _cut_bounds(uv, depth, KR, size, edges, box, dbox) -> bool:
+def _cut_bounds(uv, depth, KR, size, edges, box, dbox, clip) -> bool:
     """`clipped_bounds` of one box crossing the image border (uv (2, 8), depth (8,)): each bound is the extreme
     of the clip's candidates and moves as the corner it is, as the crossing of a box edge with an image edge
-    (sliding along the box edge), or not (an image edge). Writes box (4,) and dbox (4, 3); returns whether the
-    hull meets the image."""
+    (sliding along the box edge), or not (an image edge). Writes box (4,) and dbox (4, 3) (scratch: clip, of
+    `_clip_scratch`); returns whether the hull meets the image."""
     s = len(edges)
-    values = np.empty((2, 10 + 2 * s))
-    keep = np.empty((2, 10 + 2 * s), dtype=np.bool_)
-    t = np.empty((2, 2, s))
-    d = np.empty((2, s))
+    values, keep, t, d = clip
     _candidates(uv, size, edges, values, keep, t, d)
     met = False
     for i in range(10 + 2 * s):
@@ -237,14 +251,16 @@ def iou_gradient_kernel(a, b, area_b, valid):
     r = np.empty(m)
     grad = np.zeros((m, 4))
     for n in range(m):
-        r[n] = _iou_gradient_row(a[n], b[n], area_b[n], valid[n], grad[n])
+        r[n], g = _iou_gradient((a[n, 0], a[n, 1], a[n, 2], a[n, 3]), (b[n, 0], b[n, 1], b[n, 2], b[n, 3]),
+                                area_b[n], valid[n])
+        grad[n, 0], grad[n, 1], grad[n, 2], grad[n, 3] = g
     return r, grad
 
 
 @njit(cache=True)
-def _iou_gradient_row(a, b, area_b, valid, grad) -> float:
-    """One row of `iou_gradient_kernel`: writes grad (4,) where valid (leaves it otherwise); returns the
-    residual."""
+def _iou_gradient(a, b, area_b, valid):
+    """One row of `iou_gradient_kernel`, boxes a and b as tuples: (residual, d IoU / d a (4-tuple, zeros where
+    not valid))."""
     raw_u = _nan_min(a[2], b[2]) - _nan_max(a[0], b[0])
     raw_v = _nan_min(a[3], b[3]) - _nan_max(a[1], b[1])
     side_u, side_v = _nan_max(raw_u, 0.0), _nan_max(raw_v, 0.0)
@@ -255,15 +271,22 @@ def _iou_gradient_row(a, b, area_b, valid, grad) -> float:
     iou = inter / safe
     overlap = _nan_min(raw_u, raw_v) > 0
     if not valid:
-        return 2.0
-    for k in range(4):
-        sign = _SIGN[k]
-        side_other, size_other = (side_v, size_v) if _COORD[k] == 0 else (side_u, size_u)
-        bounds = (a[k] * sign < b[k] * sign) & overlap
-        d_inter = sign * (side_other if bounds else 0.0)
-        d_area = sign * size_other
-        grad[k] = (d_inter - iou * (d_area - d_inter)) / safe
-    return 1.0 - iou
+        return 2.0, (0.0, 0.0, 0.0, 0.0)
+    terms = (side_u, side_v, size_u, size_v, overlap, iou, safe)
+    return 1.0 - iou, (_bound_gradient(0, a, b, terms), _bound_gradient(1, a, b, terms),
+                       _bound_gradient(2, a, b, terms), _bound_gradient(3, a, b, terms))
+
+
+@njit(cache=True)
+def _bound_gradient(k, a, b, terms) -> float:
+    """d IoU / d a[k] of `_iou_gradient` (terms: its sides, sizes, overlap, IoU and safe union)."""
+    side_u, side_v, size_u, size_v, overlap, iou, safe = terms
+    sign = _SIGN[k]
+    side_other, size_other = (side_v, size_v) if _COORD[k] == 0 else (side_u, size_u)
+    bounds = (a[k] * sign < b[k] * sign) & overlap
+    d_inter = sign * (side_other if bounds else 0.0)
+    d_area = sign * size_other
+    return (d_inter - iou * (d_area - d_inter)) / safe
 
 
 # ---------------------------------------------------------------- GAAM's Levenberg-Marquardt solve, compiled
@@ -274,16 +297,16 @@ def gaam_lm_kernel(base, KR, corner_pix, size, targets, target_area, w2, iterati
     time: corner pixels base (k, 3) + KR (k, 3, 3) x + corner_pix (k, 3, 8), image sizes (k, 2), target boxes
     (k, 4) and their areas (k,), prior weights w2 (k, 3), the iteration budget and the box edges. The damped
     3 x 3 systems are solved by elimination (`_solve_in_place`) and the products written out, so the results
-    equal the numpy loop's to rounding, not bit for bit. Returns x (k, 3) and the image residuals at the start
-    and at x (k,)."""
+    equal the numpy loop's to rounding, not bit for bit. States and Jacobians are tuples (no array arguments per
+    step). Returns x (k, 3) and the image residuals at the start and at x (k,)."""
     k = base.shape[0]
     x_out, r0, r_out = np.zeros((k, 3)), np.empty(k), np.empty(k)
-    scratch = (np.empty((3, 8)), np.empty(4), np.empty((4, 3)), np.empty(4), np.empty((2, 8)), np.empty(8))
-    x, x_new, J, J_new = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    work = (np.empty((3, 8)), np.empty((2, 8)), np.empty(8), np.empty(4), np.empty((4, 3)),
+            _clip_scratch(8, len(edges)))
     A, Z = np.empty((3, 3)), np.empty((3, 1))
     for n in range(k):
-        x[:] = 0.0
-        r = _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, J, scratch)
+        x = (0.0, 0.0, 0.0)
+        r, J = _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, work)
         r0[n], cost, lam = r, r * r, 1e-3
         for _ in range(iterations):
             for i in range(3):
@@ -292,42 +315,37 @@ def gaam_lm_kernel(base, KR, corner_pix, size, targets, target_area, w2, iterati
                 A[i, i] += w2[n, i] + lam * (J[i] * J[i] + w2[n, i])     # A + lam diag(A), A = J'J + W
                 Z[i, 0] = J[i] * r + x[i] * w2[n, i]
             _solve_in_place(A, Z)
-            step = 0.0
-            for i in range(3):
-                x_new[i] = x[i] - Z[i, 0]
-                step = _nan_max(step, abs(Z[i, 0]))
-            r_new = _lm_linearise(n, x_new, base, KR, corner_pix, size, targets, target_area, edges, J_new,
-                                  scratch)
+            x_new = (x[0] - Z[0, 0], x[1] - Z[1, 0], x[2] - Z[2, 0])
+            step = _nan_max(_nan_max(_nan_max(0.0, abs(Z[0, 0])), abs(Z[1, 0])), abs(Z[2, 0]))
+            r_new, J_new = _lm_linearise(n, x_new, base, KR, corner_pix, size, targets, target_area, edges, work)
             cost_new = r_new * r_new + (x_new[0] * x_new[0] * w2[n, 0] + x_new[1] * x_new[1] * w2[n, 1]
                                         + x_new[2] * x_new[2] * w2[n, 2])
             if cost_new < cost:
-                x[:] = x_new
-                J[:] = J_new
-                r, cost, lam = r_new, cost_new, lam / 3.0
+                x, J, r, cost, lam = x_new, J_new, r_new, cost_new, lam / 3.0
             else:
                 lam *= 4.0
             if not (step >= 1e-4 and lam <= 1e6):
                 break
-        x_out[n] = x
+        x_out[n, 0], x_out[n, 1], x_out[n, 2] = x
         r_out[n] = r
     return x_out, r0, r_out
 
 
 @njit(cache=True)
-def _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, J, scratch) -> float:
-    """Box n's image residual at centre offset x (3,), its Jacobian written to J (3,) (`gaam._Problem.linearise`,
-    exact bounds)."""
-    pix, box, dbox, grad, uv, depth = scratch
+def _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, work):
+    """Box n's image residual at centre offset x (3-tuple) and its Jacobian (3-tuple) (`gaam._Problem.linearise`,
+    exact bounds; scratch: work)."""
+    pix, uv, depth, box, dbox, clip = work
     for i in range(3):
         q = base[n, i] + (KR[n, i, 0] * x[0] + KR[n, i, 1] * x[1] + KR[n, i, 2] * x[2])
         for p in range(8):
             pix[i, p] = q + corner_pix[n, i, p]
-    valid = _clipped_bounds_row(pix, KR[n], size[n], True, edges, box, dbox, uv, depth)
-    grad[:] = 0.0
-    r = _iou_gradient_row(box, targets[n], target_area[n], valid, grad)
-    for j in range(3):
-        J[j] = -(grad[0] * dbox[0, j] + grad[1] * dbox[1, j] + grad[2] * dbox[2, j] + grad[3] * dbox[3, j])
-    return r
+    valid = _clipped_bounds_row(pix, KR[n], size[n], True, edges, box, dbox, uv, depth, clip)
+    r, g = _iou_gradient((box[0], box[1], box[2], box[3]), (targets[n, 0], targets[n, 1], targets[n, 2],
+                                                            targets[n, 3]), target_area[n], valid)
+    return r, (-(g[0] * dbox[0, 0] + g[1] * dbox[1, 0] + g[2] * dbox[2, 0] + g[3] * dbox[3, 0]),
+               -(g[0] * dbox[0, 1] + g[1] * dbox[1, 1] + g[2] * dbox[2, 1] + g[3] * dbox[3, 1]),
+               -(g[0] * dbox[0, 2] + g[1] * dbox[1, 2] + g[2] * dbox[2, 2] + g[3] * dbox[3, 2]))
 
 
 @njit(cache=True)

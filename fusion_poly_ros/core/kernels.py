@@ -12,6 +12,9 @@ Levenberg-Marquardt solve and the camera motion update's EKF step: their small p
 out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit.
 numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
 cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
+A compiled call of a helper costs a reference count update per array argument (and a view, e.g. `b[n]`, one
+more): ~50-100 ns each, more than the arithmetic of one box. The per-box paths of the projection and of GAAM's
+solve therefore pass helpers only scalars and tuples, or inline them (`inline="always"`: no call, no update).
 """
 from __future__ import annotations
 
@@ -25,14 +28,14 @@ _COORD = (0, 1, 0, 1)
 _SIGN = (-1.0, -1.0, 1.0, 1.0)
 
 
-@njit(cache=True)
-def _arg_extreme(values, keep, upper: bool) -> int:
-    """numpy's argmin (upper False) or argmax of `values` where `keep`, inf / -inf elsewhere: the first extreme,
-    the first NaN if there is one."""
+@njit(cache=True, inline="always")
+def _arg_extreme(values, keep, c, upper: bool) -> int:
+    """numpy's argmin (upper False) or argmax of row c of `values` where `keep`, inf / -inf elsewhere: the first
+    extreme, the first NaN if there is one."""
     fill = -np.inf if upper else np.inf
     best, at = fill, 0
-    for i in range(len(values)):
-        v = values[i] if keep[i] else fill
+    for i in range(values.shape[1]):
+        v = values[c, i] if keep[c, i] else fill
         if v != v:
             return i
         if (v > best) if upper else (v < best):
@@ -84,7 +87,7 @@ def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth, clip)
     return inside
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _arg_bounds(uv, c):
     """`_arg_extreme` of row c of uv over every point: (argmin, argmax), both the first NaN if there is one."""
     low, high = 0, 0
@@ -99,7 +102,7 @@ def _arg_bounds(uv, c):
     return low, high
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _candidates(uv, size, edges, values, keep, t, d) -> None:
     """Candidate vertices of hull(points uv (2, P)) ∩ [0, W] x [0, H] per coordinate, as the former numpy
     projection.clip_candidates: the points inside the image; the image edges (x = 0, x = W; y = 0, y = H) where
@@ -182,7 +185,7 @@ def _meets_inside(u0, v0, u1, v1, w, h):
     return meets, inside
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _border_bounds(pts, size, edges, values, keep, t, d):
     """The bounds of hull(pts (2, P)) ∩ image for a hull crossing the image border: the extremes of the clip's
     `_candidates` (scratch values, keep, t, d). Returns (meets, u0, v0, u1, v1)."""
@@ -206,7 +209,7 @@ def _point_bounds(pts):
     return u0, v0, u1, v1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cut_bounds(uv, depth, KR, size, edges, box, dbox, clip) -> bool:
     """`clipped_bounds` of one box crossing the image border (uv (2, 8), depth (8,)): each bound is the extreme
     of the clip's candidates and moves as the corner it is, as the crossing of a box edge with an image edge
@@ -220,7 +223,7 @@ def _cut_bounds(uv, depth, KR, size, edges, box, dbox, clip) -> bool:
         met |= keep[0, i]
     for b in range(4):
         c = _COORD[b]
-        at = _arg_extreme(values[c], keep[c], b >= 2)
+        at = _arg_extreme(values, keep, c, b >= 2)
         box[b] = values[c, at]
         if at < 8:
             for k in range(3):
@@ -294,58 +297,84 @@ def _bound_gradient(k, a, b, terms) -> float:
 @njit(cache=True)
 def gaam_lm_kernel(base, KR, corner_pix, size, targets, target_area, w2, iterations, edges):
     """`gaam._lm_iterations` for centre-only states with exact bounds (`gaam._Problem.analytic`), one box at a
-    time: corner pixels base (k, 3) + KR (k, 3, 3) x + corner_pix (k, 3, 8), image sizes (k, 2), target boxes
-    (k, 4) and their areas (k,), prior weights w2 (k, 3), the iteration budget and the box edges. The damped
-    3 x 3 systems are solved by elimination (`_solve_in_place`) and the products written out, so the results
-    equal the numpy loop's to rounding, not bit for bit. States and Jacobians are tuples (no array arguments per
-    step). Returns x (k, 3) and the image residuals at the start and at x (k,)."""
+    time (`_lm_box`): corner pixels base (k, 3) + KR (k, 3, 3) x + corner_pix (k, 3, 8), image sizes (k, 2),
+    target boxes (k, 4) and their areas (k,), prior weights w2 (k, 3), the iteration budget and the box edges.
+    Returns x (k, 3) and the image residuals at the start and at x (k,)."""
     k = base.shape[0]
     x_out, r0, r_out = np.zeros((k, 3)), np.empty(k), np.empty(k)
-    work = (np.empty((3, 8)), np.empty((2, 8)), np.empty(8), np.empty(4), np.empty((4, 3)),
-            _clip_scratch(8, len(edges)))
-    A, Z = np.empty((3, 3)), np.empty((3, 1))
+    work = (np.empty((3, 8)), np.empty((2, 8)), np.empty(8), np.empty(4), np.empty((4, 3)), np.empty((3, 3)),
+            np.empty((3, 1)))
+    clip = _clip_scratch(8, len(edges))
     for n in range(k):
-        x = (0.0, 0.0, 0.0)
-        r, J = _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, work)
-        r0[n], cost, lam = r, r * r, 1e-3
-        for _ in range(iterations):
-            for i in range(3):
-                for j in range(3):
-                    A[i, j] = J[i] * J[j]
-                A[i, i] += w2[n, i] + lam * (J[i] * J[i] + w2[n, i])     # A + lam diag(A), A = J'J + W
-                Z[i, 0] = J[i] * r + x[i] * w2[n, i]
-            _solve_in_place(A, Z)
-            x_new = (x[0] - Z[0, 0], x[1] - Z[1, 0], x[2] - Z[2, 0])
-            step = _nan_max(_nan_max(_nan_max(0.0, abs(Z[0, 0])), abs(Z[1, 0])), abs(Z[2, 0]))
-            r_new, J_new = _lm_linearise(n, x_new, base, KR, corner_pix, size, targets, target_area, edges, work)
-            cost_new = r_new * r_new + (x_new[0] * x_new[0] * w2[n, 0] + x_new[1] * x_new[1] * w2[n, 1]
-                                        + x_new[2] * x_new[2] * w2[n, 2])
-            if cost_new < cost:
-                x, J, r, cost, lam = x_new, J_new, r_new, cost_new, lam / 3.0
+        x, r0[n], r_out[n] = _lm_box(n, base, KR, corner_pix, size, targets, target_area, w2, iterations, edges,
+                                     work, clip)
+        x_out[n, 0], x_out[n, 1], x_out[n, 2] = x
+    return x_out, r0, r_out
+
+
+@njit(cache=True, inline="always")
+def _lm_box(n, base, KR, corner_pix, size, targets, target_area, w2, iterations, edges, work, clip):
+    """Box n of `gaam_lm_kernel`: evaluation 0 linearises at x = 0, each further one at a damped step from the
+    best state (the damped 3 x 3 system solved by elimination, `_solve_in_place`); a box stops on a step below
+    1e-4 or a damping above 1e6. The linearisation is `_clipped_bounds_row` and `_iou_gradient` written out on
+    scratch arrays, the products written out: the results equal the numpy loop's to rounding, not bit for bit.
+    Inlined (see the module docstring). Returns (x, residual at 0, residual at x)."""
+    pix, uv, depth, cut, dbox, A, Z = work
+    b = (targets[n, 0], targets[n, 1], targets[n, 2], targets[n, 3])
+    x = x_try = J = (0.0, 0.0, 0.0)
+    r = r_start = cost = step = 0.0
+    lam = 1e-3
+    for it in range(iterations + 1):
+        for i in range(3):                                   # the corner pixels at x_try
+            q = base[n, i] + (KR[n, i, 0] * x_try[0] + KR[n, i, 1] * x_try[1] + KR[n, i, 2] * x_try[2])
+            for p in range(8):
+                pix[i, p] = q + corner_pix[n, i, p]
+        front = True
+        for p in range(8):
+            depth[p] = pix[2, p]
+            front &= depth[p] > 0
+            uv[0, p] = pix[0, p] / depth[p]
+            uv[1, p] = pix[1, p] / depth[p]
+        u_min, u_max = _arg_bounds(uv, 0)
+        v_min, v_max = _arg_bounds(uv, 1)
+        box = (uv[0, u_min], uv[1, v_min], uv[0, u_max], uv[1, v_max])
+        corner = (u_min, v_min, u_max, v_max)
+        for e in range(4):
+            c, at = _COORD[e], corner[e]
+            for k in range(3):
+                dbox[e, k] = (KR[n, c, k] - box[e] * KR[n, 2, k]) / depth[at]
+        inside = front & (box[0] >= 0) & (box[2] <= size[n, 0]) & (box[1] >= 0) & (box[3] <= size[n, 1])
+        overlaps = (box[0] <= size[n, 0]) & (box[2] >= 0) & (box[1] <= size[n, 1]) & (box[3] >= 0)
+        valid = inside
+        if front and not inside and overlaps:
+            valid = _cut_bounds(uv, depth, KR[n], size[n], edges, cut, dbox, clip)
+            box = (cut[0], cut[1], cut[2], cut[3])
+        r_try, g = _iou_gradient(box, b, target_area[n], valid)
+        J_try = (-(g[0] * dbox[0, 0] + g[1] * dbox[1, 0] + g[2] * dbox[2, 0] + g[3] * dbox[3, 0]),
+                 -(g[0] * dbox[0, 1] + g[1] * dbox[1, 1] + g[2] * dbox[2, 1] + g[3] * dbox[3, 1]),
+                 -(g[0] * dbox[0, 2] + g[1] * dbox[1, 2] + g[2] * dbox[2, 2] + g[3] * dbox[3, 2]))
+        if it == 0:
+            x, J, r, r_start, cost = x_try, J_try, r_try, r_try, r_try * r_try
+        else:
+            cost_try = r_try * r_try + (x_try[0] * x_try[0] * w2[n, 0] + x_try[1] * x_try[1] * w2[n, 1]
+                                        + x_try[2] * x_try[2] * w2[n, 2])
+            if cost_try < cost:
+                x, J, r, cost, lam = x_try, J_try, r_try, cost_try, lam / 3.0
             else:
                 lam *= 4.0
             if not (step >= 1e-4 and lam <= 1e6):
                 break
-        x_out[n, 0], x_out[n, 1], x_out[n, 2] = x
-        r_out[n] = r
-    return x_out, r0, r_out
-
-
-@njit(cache=True)
-def _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, work):
-    """Box n's image residual at centre offset x (3-tuple) and its Jacobian (3-tuple) (`gaam._Problem.linearise`,
-    exact bounds; scratch: work)."""
-    pix, uv, depth, box, dbox, clip = work
-    for i in range(3):
-        q = base[n, i] + (KR[n, i, 0] * x[0] + KR[n, i, 1] * x[1] + KR[n, i, 2] * x[2])
-        for p in range(8):
-            pix[i, p] = q + corner_pix[n, i, p]
-    valid = _clipped_bounds_row(pix, KR[n], size[n], True, edges, box, dbox, uv, depth, clip)
-    r, g = _iou_gradient((box[0], box[1], box[2], box[3]), (targets[n, 0], targets[n, 1], targets[n, 2],
-                                                            targets[n, 3]), target_area[n], valid)
-    return r, (-(g[0] * dbox[0, 0] + g[1] * dbox[1, 0] + g[2] * dbox[2, 0] + g[3] * dbox[3, 0]),
-               -(g[0] * dbox[0, 1] + g[1] * dbox[1, 1] + g[2] * dbox[2, 1] + g[3] * dbox[3, 1]),
-               -(g[0] * dbox[0, 2] + g[1] * dbox[1, 2] + g[2] * dbox[2, 2] + g[3] * dbox[3, 2]))
+        if it == iterations:
+            break
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = J[i] * J[j]
+            A[i, i] += w2[n, i] + lam * (J[i] * J[i] + w2[n, i])     # A + lam diag(A), A = J'J + W
+            Z[i, 0] = J[i] * r + x[i] * w2[n, i]
+        _solve_in_place(A, Z)
+        x_try = (x[0] - Z[0, 0], x[1] - Z[1, 0], x[2] - Z[2, 0])
+        step = _nan_max(_nan_max(_nan_max(0.0, abs(Z[0, 0])), abs(Z[1, 0])), abs(Z[2, 0]))
+    return x, r_start, r
 
 
 @njit(cache=True)
@@ -927,7 +956,7 @@ def _matmul_t(a, b, out) -> None:
             out[i, j] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_in_place(S, Z) -> None:
     """Z = S^-1 Z by Gaussian elimination with partial pivoting (S is overwritten)."""
     n, m = S.shape[0], Z.shape[1]

@@ -187,9 +187,9 @@ def test_class_names_settable(restore_classes):
 
 def test_class_map_lookups_out_of_range():
     classes = ma.ClassMap(["car", "foo", "pedestrian"])
-    ids = np.array([-2 ** 40, -1, 0, 1, 2, 3, 2 ** 40])
-    assert classes.to_core(ids).tolist() == [-1, -1, CLASS_INDEX["car"], -1, CLASS_INDEX["pedestrian"], -1, -1]
-    assert classes.to_core(ids.reshape(7, 1)).shape == (7, 1)
+    ids = np.array([-2 ** 63, -2 ** 40, -1, 0, 1, 2, 3, 2 ** 40, 2 ** 63 - 1])
+    assert classes.to_core(ids).tolist() == [-1, -1, -1, CLASS_INDEX["car"], -1, CLASS_INDEX["pedestrian"], -1, -1, -1]
+    assert classes.to_core(ids.reshape(9, 1)).shape == (9, 1)
     assert classes.to_wire(np.array([CLASS_INDEX["pedestrian"], CLASS_INDEX["car"]])).tolist() == [2, 0]
     assert classes.to_wire(np.array([], dtype=np.int64)).tolist() == []
     for bad in (CLASS_INDEX["bicycle"], -1, len(CLASS_INDEX)):
@@ -336,6 +336,21 @@ def test_camera_info_extrinsics_odometry_roundtrip(backend):
     assert pose.stamp == pytest.approx(STAMP, abs=1e-6)
 
 
+def test_pose_matrix_is_the_vectorised_formula_bit_for_bit():
+    """pose_matrix (float arithmetic) = translation + quat_to_matrix's array path over q / np.linalg.norm(q)."""
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        t, q = rng.normal(size=3) * 10.0 ** rng.integers(-3, 6), rng.normal(size=4) * 10.0 ** rng.integers(-5, 5)
+        want = np.eye(4)
+        want[:3, :3] = ma.transforms.quat_to_matrix((q / np.linalg.norm(q))[None])[0]
+        want[:3, 3] = t
+        got = ma.transforms.pose_matrix(list(t), tuple(q), "x")
+        assert got.dtype == np.float64 and got.tobytes() == want.tobytes()
+    for bad, needle in (((1, 2), "expected 3 and 4"), ((1, 2, "a"), "not numeric"), ((1, 2, np.inf), "non-finite")):
+        with pytest.raises(ma.DecodeError, match=needle):
+            ma.transforms.pose_matrix(bad, (0, 0, 0, 1), "x")
+
+
 def test_calibration_decoders_reject_bad_messages():
     types = ma.get_msg_types("rosbags")
     with pytest.raises(ma.DecodeError, match="uncalibrated"):
@@ -401,6 +416,35 @@ def test_tables_from_cdr_bytes_with_any_padding():
     blob[start + 16] = pc.INT32                                    # x is now an int32: a different layout
     with pytest.raises(ma.DecodeError, match="field 'x' has datatype INT32"):
         ma.decode_detections3d(bytes(blob))
+
+
+def diagnostic_array(types, sec, nanosec, statuses):
+    return types.new("diagnostic_msgs/msg/DiagnosticArray", header=types.new(
+        "std_msgs/msg/Header", stamp=types.new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)),
+        status=[types.new("diagnostic_msgs/msg/DiagnosticStatus",
+                          level=bytes([s.level]) if types.backend == "rclpy" else s.level, name=s.name,
+                          message=s.message, hardware_id=s.hardware_id,
+                          values=[types.new("diagnostic_msgs/msg/KeyValue", key=k, value=v)
+                                  for k, v in s.values.items()]) for s in statuses])
+
+
+def test_diagnostics_cdr_is_the_serialised_message():
+    """encode_diagnostics_cdr: rosbags' CDR of the DiagnosticArray byte for byte, rclpy's apart from its
+    (uninitialised) padding; rclpy reads it back as that message."""
+    from msg_adapters.diagnostics import Status, encode_diagnostics_cdr
+    cases = [[], [Status(0, "", "", "", {})],
+             [Status(2, "fusion_poly: drops", "3 dropped", "/fusion_poly", {"lidar.decode_error": "3", "a": ""}),
+              Status(1, "n", "wörld", "h1", {f"k{i}": "v" * i for i in range(9)}), Status(3, "xyz", "m", "", {})]]
+    rclpy_types, bag_types = ma.get_msg_types("rclpy"), ma.get_msg_types("rosbags")
+    for statuses in cases:
+        for sec, nanosec in ((0, 0), (1531883530, 412470000), (-5, 999_999_999)):
+            cdr = encode_diagnostics_cdr(sec, nanosec, statuses)
+            assert cdr == bag_types.serialize(diagnostic_array(bag_types, sec, nanosec, statuses))
+            msg = diagnostic_array(rclpy_types, sec, nanosec, statuses)
+            theirs = rclpy_types.serialize(msg)
+            assert len(theirs) == len(cdr)
+            assert all(cdr[k] == 0 for k in range(len(cdr)) if cdr[k] != theirs[k])
+            assert rclpy_types.deserialize(cdr, "diagnostic_msgs/msg/DiagnosticArray") == msg
 
 
 # ------------------------------------------------------------------------------------------- vision_msgs

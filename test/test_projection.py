@@ -257,3 +257,28 @@ def test_compiled_projection_with_culling_equals_numpy_without():
     clipped = ref_valid & ((ref[..., 0] == 0) | (ref[..., 2] == W) | (ref[..., 1] == 0) | (ref[..., 3] == H))
     assert clipped.sum() >= 20
     assert ref_valid[5].sum() >= 10
+
+
+def test_camera_arrays_of_the_last_tuple_are_reused_and_no_other():
+    """camera_arrays keeps the last tuple's arrays: the same tuple gets the same arrays again, another tuple or a
+    list gets its own, built from its views."""
+    from fusion_poly_ros.core.projection import camera_arrays
+    from fusion_poly_ros.core.types import CameraView
+    K, w2c, _ = _cam("CAM_FRONT")
+    a = (CameraView("a", 0.0, K, w2c, W, H), CameraView("b", 0.0, 2.0 * K, w2c, 800, 450))
+    b = (CameraView("b", 0.0, 2.0 * K, w2c, 800, 450),)
+    first = camera_arrays(a)
+    assert all(x is y for x, y in zip(camera_arrays(a), first))
+    Kb, Tb, size_b = camera_arrays(b)
+    np.testing.assert_array_equal(Kb, [2.0 * K])
+    np.testing.assert_array_equal(size_b, [[800, 450]])
+    rebuilt = camera_arrays(a)                          # only the last tuple is kept
+    assert rebuilt[0] is not first[0]
+    np.testing.assert_array_equal(rebuilt[0], first[0])
+    assert camera_arrays(tuple(a))[0] is rebuilt[0]     # tuple(a) is a itself
+    fresh = camera_arrays(list(a))
+    assert fresh[0] is not first[0]
+    np.testing.assert_array_equal(fresh[0], first[0])
+    np.testing.assert_array_equal(first[2], [[W, H], [800, 450]])
+    np.testing.assert_array_equal(camera_arrays((a[1], a[0]))[0], [2.0 * K, K])
+    assert camera_arrays(())[0].shape == (0, 3, 3)

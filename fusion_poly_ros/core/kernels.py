@@ -454,7 +454,7 @@ def _warm_motion() -> None:
     update_kernel(X, P, np.zeros(1, dtype=np.int64), np.zeros((1, 9)), label, model, np.ones((1, 9)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _box_iou(a, i, area_a, b, j):
     """IoU of image boxes a[i] (area `area_a`) and b[j]; 0 for a zero-area union (as geometry.iou_2d)."""
     iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)

@@ -71,11 +71,19 @@ def project_boxes_multi(boxes: np.ndarray, K: np.ndarray, world_to_cam: np.ndarr
 
 def camera_arrays(cameras: Sequence[CameraView]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The cameras' intrinsics K (C, 3, 3), world -> camera transforms (C, 4, 4) and image sizes (C, 2) =
-    (width, height), as float64 arrays."""
+    (width, height), as float64 arrays. A tick's stages ask for the same tuple of (frozen) views several times:
+    the last tuple's arrays are kept and returned again for it, so callers must not write to them."""
+    global _last_arrays
+    if type(cameras) is tuple and cameras is _last_arrays[0]:
+        return _last_arrays[1]
     K = np.array([c.K for c in cameras], dtype=np.float64).reshape(-1, 3, 3)
     T = np.array([c.world_to_cam for c in cameras], dtype=np.float64).reshape(-1, 4, 4)
     size = np.array([(c.width, c.height) for c in cameras], dtype=np.float64).reshape(-1, 2)
+    _last_arrays = (cameras, (K, T, size))
     return K, T, size
+
+
+_last_arrays: tuple = (None, None)
 
 
 def at_camera_stamps(boxes: np.ndarray, velocity: np.ndarray, cameras: Sequence[CameraView],

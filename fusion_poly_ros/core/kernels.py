@@ -1284,12 +1284,16 @@ def covered_kernel(b, cos, sin, K, T, size, edges):
     pc, uv, box = np.empty((3, 8)), np.empty((2, 8)), np.empty(4)
     for c in range(C):
         _cull_planes(K[c], T[c], size[c, 0], planes, normals, offsets)
+        cull = _plane_rows(normals, offsets)
         for n in range(N):
-            if out[n] or not _may_meet(normals, offsets, b[n], cos[n], sin[n]):
+            if out[n]:
+                continue
+            box6 = (b[n, 0], b[n, 1], b[n, 2], b[n, 3], b[n, 4], b[n, 5])
+            if not _may_meet(cull, box6, cos[n], sin[n]):
                 continue
             front = True
             for p in range(8):
-                wx, wy, wz = _world_corner(b[n], cos[n], sin[n], p)
+                wx, wy, wz = _world_corner(box6, cos[n], sin[n], p)
                 for i in range(3):
                     pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
                 front &= pc[2, p] > 0

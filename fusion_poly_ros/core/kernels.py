@@ -12,6 +12,9 @@ Levenberg-Marquardt solve and the camera motion update's EKF step: their small p
 out, so their results equal numpy's to rounding (relative 1e-13), not bit for bit.
 numba caches the machine code in `__pycache__` beside this file (or, if that is not writable, in its user-wide
 cache directory), so only the first run on a machine compiles (tens of seconds of CPU; `make venv` does it once).
+A compiled call of a helper costs a reference count update per array argument (and a view, e.g. `b[n]`, one
+more): ~50-100 ns each, more than the arithmetic of one box. The per-box paths of the projection and of GAAM's
+solve therefore pass helpers only scalars and tuples, or inline them (`inline="always"`: no call, no update).
 """
 from __future__ import annotations
 
@@ -23,17 +26,16 @@ from .geometry import _CORNER_SIGNS
 # bound b of an image box [x1, y1, x2, y2]: its coordinate (u or v), the other one, and its sign
 _COORD = (0, 1, 0, 1)
 _SIGN = (-1.0, -1.0, 1.0, 1.0)
-_EVERY_CORNER = np.ones(8, dtype=np.bool_)
 
 
-@njit(cache=True)
-def _arg_extreme(values, keep, upper: bool) -> int:
-    """numpy's argmin (upper False) or argmax of `values` where `keep`, inf / -inf elsewhere: the first extreme,
-    the first NaN if there is one."""
+@njit(cache=True, inline="always")
+def _arg_extreme(values, keep, c, upper: bool) -> int:
+    """numpy's argmin (upper False) or argmax of row c of `values` where `keep`, inf / -inf elsewhere: the first
+    extreme, the first NaN if there is one."""
     fill = -np.inf if upper else np.inf
     best, at = fill, 0
-    for i in range(len(values)):
-        v = values[i] if keep[i] else fill
+    for i in range(values.shape[1]):
+        v = values[c, i] if keep[c, i] else fill
         if v != v:
             return i
         if (v > best) if upper else (v < best):
@@ -51,15 +53,16 @@ def clipped_bounds_kernel(pix, KR, size, exact, edges):
     dbox = np.empty((m, 4, 3))
     uv = np.empty((2, 8))
     depth = np.empty(8)
+    clip = _clip_scratch(8, len(edges))
     for n in range(m):
-        valid[n] = _clipped_bounds_row(pix[n], KR[n], size[n], exact[n], edges, box[n], dbox[n], uv, depth)
+        valid[n] = _clipped_bounds_row(pix[n], KR[n], size[n], exact[n], edges, box[n], dbox[n], uv, depth, clip)
     return box, valid, dbox
 
 
 @njit(cache=True)
-def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bool:
-    """One row of `clipped_bounds_kernel`: writes box (4,) and dbox (4, 3) (scratch uv (2, 8), depth (8,));
-    returns whether it is valid."""
+def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth, clip) -> bool:
+    """One row of `clipped_bounds_kernel`: writes box (4,) and dbox (4, 3) (scratch uv (2, 8), depth (8,) and
+    `_clip_scratch`); returns whether it is valid."""
     front = True
     for p in range(8):
         depth[p] = pix[2, p]
@@ -67,9 +70,11 @@ def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bo
     for c in range(2):
         for p in range(8):
             uv[c, p] = pix[c, p] / depth[p]
+    u_min, u_max = _arg_bounds(uv, 0)
+    v_min, v_max = _arg_bounds(uv, 1)
+    corner = (u_min, v_min, u_max, v_max)
     for b in range(4):
-        c = _COORD[b]
-        at = _arg_extreme(uv[c], _EVERY_CORNER, b >= 2)
+        c, at = _COORD[b], corner[b]
         box[b] = uv[c, at]
         for k in range(3):
             dbox[b, k] = (KR[c, k] - box[b] * KR[2, k]) / depth[at]
@@ -78,11 +83,26 @@ def _clipped_bounds_row(pix, KR, size, exact, edges, box, dbox, uv, depth) -> bo
         inside &= (box[c] >= 0) & (box[2 + c] <= size[c])
         overlaps &= (box[c] <= size[c]) & (box[2 + c] >= 0)
     if front and not inside and exact and overlaps:
-        return _cut_bounds(uv, depth, KR, size, edges, box, dbox)
+        return _cut_bounds(uv, depth, KR, size, edges, box, dbox, clip)
     return inside
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _arg_bounds(uv, c):
+    """`_arg_extreme` of row c of uv over every point: (argmin, argmax), both the first NaN if there is one."""
+    low, high = 0, 0
+    for p in range(uv.shape[1]):
+        v = uv[c, p]
+        if v != v:
+            return p, p
+        if v < uv[c, low]:
+            low = p
+        if v > uv[c, high]:
+            high = p
+    return low, high
+
+
+@njit(cache=True, inline="always")
 def _candidates(uv, size, edges, values, keep, t, d) -> None:
     """Candidate vertices of hull(points uv (2, P)) ∩ [0, W] x [0, H] per coordinate, as the former numpy
     projection.clip_candidates: the points inside the image; the image edges (x = 0, x = W; y = 0, y = H) where
@@ -136,63 +156,74 @@ def clip_bounds_kernel(pts, size, edges):
 
 @njit(cache=True)
 def _clip_scratch(npts: int, s: int):
-    """`_clip_row`'s scratch for hulls of `npts` points and `s` box edges."""
+    """`_border_bounds`' scratch (values, keep, t, d as `_candidates` takes them) for hulls of `npts` points and
+    `s` box edges."""
     return (np.empty((2, npts + 2 + 2 * s)), np.empty((2, npts + 2 + 2 * s), dtype=np.bool_), np.empty((2, 2, s)),
-            np.empty((2, s)), np.ones(npts, dtype=np.bool_), np.empty(4))
+            np.empty((2, s)))
 
 
 @njit(cache=True)
 def _clip_row(pts, size, edges, out, scratch) -> bool:
     """One row of `clip_bounds_kernel`: the bounds of hull(pts (2, P)) ∩ image written to out (4,) if the hull
-    meets the image (out is left alone otherwise), and whether it does. scratch: values, keep, t, d as
-    `_candidates` takes them, P ones and a (4,) box."""
-    values, keep, t, d, everywhere, box = scratch
-    for c in range(2):
-        box[c] = _masked_extreme(pts[c], everywhere, False)
-        box[2 + c] = _masked_extreme(pts[c], everywhere, True)
-    ok, inside = True, True
-    for c in range(2):
-        ok &= not ((box[c] > size[c]) | (box[2 + c] < 0))
-        inside &= (box[c] >= 0) & (box[2 + c] <= size[c])
-    if ok and not inside:
-        _candidates(pts, size, edges, values, keep, t, d)
-        for c in range(2):
-            box[c] = _masked_extreme(values[c], keep[c], False)
-            box[2 + c] = _masked_extreme(values[c], keep[c], True)
-        ok = np.isfinite(box[0])
-    if ok:
-        out[:] = box
-    return ok
+    meets the image (out is left alone otherwise), and whether it does (scratch: `_clip_scratch`)."""
+    values, keep, t, d = scratch
+    u0, v0, u1, v1 = _point_bounds(pts)
+    meets, inside = _meets_inside(u0, v0, u1, v1, size[0], size[1])
+    if meets and not inside:
+        meets, u0, v0, u1, v1 = _border_bounds(pts, size, edges, values, keep, t, d)
+    if meets:
+        out[0], out[1], out[2], out[3] = u0, v0, u1, v1
+    return meets
 
 
 @njit(cache=True)
-def _masked_extreme(values, keep, upper: bool) -> float:
-    """np.min (upper False) or np.max of `values` where `keep`, inf / -inf elsewhere (NaN if any kept is)."""
-    best = -np.inf if upper else np.inf
-    for i in range(len(values)):
-        if keep[i]:
-            best = _nan_max(best, values[i]) if upper else _nan_min(best, values[i])
-    return best
+def _meets_inside(u0, v0, u1, v1, w, h):
+    """Whether the bounds [u0, u1] x [v0, v1] of a hull's points may meet the image [0, w] x [0, h] (NaN bounds
+    may), and whether they lie inside it."""
+    meets = not ((u0 > w) | (u1 < 0)) and not ((v0 > h) | (v1 < 0))
+    inside = (u0 >= 0) & (u1 <= w) & (v0 >= 0) & (v1 <= h)
+    return meets, inside
+
+
+@njit(cache=True, inline="always")
+def _border_bounds(pts, size, edges, values, keep, t, d):
+    """The bounds of hull(pts (2, P)) ∩ image for a hull crossing the image border: the extremes of the clip's
+    `_candidates` (scratch values, keep, t, d). Returns (meets, u0, v0, u1, v1)."""
+    _candidates(pts, size, edges, values, keep, t, d)
+    u0, v0, u1, v1 = np.inf, np.inf, -np.inf, -np.inf
+    for i in range(values.shape[1]):
+        if keep[0, i]:
+            u0, u1 = _nan_min(u0, values[0, i]), _nan_max(u1, values[0, i])
+        if keep[1, i]:
+            v0, v1 = _nan_min(v0, values[1, i]), _nan_max(v1, values[1, i])
+    return np.isfinite(u0), u0, v0, u1, v1
 
 
 @njit(cache=True)
-def _cut_bounds(uv, depth, KR, size, edges, box, dbox) -> bool:
+def _point_bounds(pts):
+    """np.min and np.max per coordinate of points pts (2, P) (NaN where any is): (u0, v0, u1, v1)."""
+    u0, v0, u1, v1 = np.inf, np.inf, -np.inf, -np.inf
+    for p in range(pts.shape[1]):
+        u0, u1 = _nan_min(u0, pts[0, p]), _nan_max(u1, pts[0, p])
+        v0, v1 = _nan_min(v0, pts[1, p]), _nan_max(v1, pts[1, p])
+    return u0, v0, u1, v1
+
+
+@njit(cache=True, inline="always")
+def _cut_bounds(uv, depth, KR, size, edges, box, dbox, clip) -> bool:
     """`clipped_bounds` of one box crossing the image border (uv (2, 8), depth (8,)): each bound is the extreme
     of the clip's candidates and moves as the corner it is, as the crossing of a box edge with an image edge
-    (sliding along the box edge), or not (an image edge). Writes box (4,) and dbox (4, 3); returns whether the
-    hull meets the image."""
+    (sliding along the box edge), or not (an image edge). Writes box (4,) and dbox (4, 3) (scratch: clip, of
+    `_clip_scratch`); returns whether the hull meets the image."""
     s = len(edges)
-    values = np.empty((2, 10 + 2 * s))
-    keep = np.empty((2, 10 + 2 * s), dtype=np.bool_)
-    t = np.empty((2, 2, s))
-    d = np.empty((2, s))
+    values, keep, t, d = clip
     _candidates(uv, size, edges, values, keep, t, d)
     met = False
     for i in range(10 + 2 * s):
         met |= keep[0, i]
     for b in range(4):
         c = _COORD[b]
-        at = _arg_extreme(values[c], keep[c], b >= 2)
+        at = _arg_extreme(values, keep, c, b >= 2)
         box[b] = values[c, at]
         if at < 8:
             for k in range(3):
@@ -223,14 +254,16 @@ def iou_gradient_kernel(a, b, area_b, valid):
     r = np.empty(m)
     grad = np.zeros((m, 4))
     for n in range(m):
-        r[n] = _iou_gradient_row(a[n], b[n], area_b[n], valid[n], grad[n])
+        r[n], g = _iou_gradient((a[n, 0], a[n, 1], a[n, 2], a[n, 3]), (b[n, 0], b[n, 1], b[n, 2], b[n, 3]),
+                                area_b[n], valid[n])
+        grad[n, 0], grad[n, 1], grad[n, 2], grad[n, 3] = g
     return r, grad
 
 
 @njit(cache=True)
-def _iou_gradient_row(a, b, area_b, valid, grad) -> float:
-    """One row of `iou_gradient_kernel`: writes grad (4,) where valid (leaves it otherwise); returns the
-    residual."""
+def _iou_gradient(a, b, area_b, valid):
+    """One row of `iou_gradient_kernel`, boxes a and b as tuples: (residual, d IoU / d a (4-tuple, zeros where
+    not valid))."""
     raw_u = _nan_min(a[2], b[2]) - _nan_max(a[0], b[0])
     raw_v = _nan_min(a[3], b[3]) - _nan_max(a[1], b[1])
     side_u, side_v = _nan_max(raw_u, 0.0), _nan_max(raw_v, 0.0)
@@ -241,15 +274,22 @@ def _iou_gradient_row(a, b, area_b, valid, grad) -> float:
     iou = inter / safe
     overlap = _nan_min(raw_u, raw_v) > 0
     if not valid:
-        return 2.0
-    for k in range(4):
-        sign = _SIGN[k]
-        side_other, size_other = (side_v, size_v) if _COORD[k] == 0 else (side_u, size_u)
-        bounds = (a[k] * sign < b[k] * sign) & overlap
-        d_inter = sign * (side_other if bounds else 0.0)
-        d_area = sign * size_other
-        grad[k] = (d_inter - iou * (d_area - d_inter)) / safe
-    return 1.0 - iou
+        return 2.0, (0.0, 0.0, 0.0, 0.0)
+    terms = (side_u, side_v, size_u, size_v, overlap, iou, safe)
+    return 1.0 - iou, (_bound_gradient(0, a, b, terms), _bound_gradient(1, a, b, terms),
+                       _bound_gradient(2, a, b, terms), _bound_gradient(3, a, b, terms))
+
+
+@njit(cache=True)
+def _bound_gradient(k, a, b, terms) -> float:
+    """d IoU / d a[k] of `_iou_gradient` (terms: its sides, sizes, overlap, IoU and safe union)."""
+    side_u, side_v, size_u, size_v, overlap, iou, safe = terms
+    sign = _SIGN[k]
+    side_other, size_other = (side_v, size_v) if _COORD[k] == 0 else (side_u, size_u)
+    bounds = (a[k] * sign < b[k] * sign) & overlap
+    d_inter = sign * (side_other if bounds else 0.0)
+    d_area = sign * size_other
+    return (d_inter - iou * (d_area - d_inter)) / safe
 
 
 # ---------------------------------------------------------------- GAAM's Levenberg-Marquardt solve, compiled
@@ -257,63 +297,84 @@ def _iou_gradient_row(a, b, area_b, valid, grad) -> float:
 @njit(cache=True)
 def gaam_lm_kernel(base, KR, corner_pix, size, targets, target_area, w2, iterations, edges):
     """`gaam._lm_iterations` for centre-only states with exact bounds (`gaam._Problem.analytic`), one box at a
-    time: corner pixels base (k, 3) + KR (k, 3, 3) x + corner_pix (k, 3, 8), image sizes (k, 2), target boxes
-    (k, 4) and their areas (k,), prior weights w2 (k, 3), the iteration budget and the box edges. The damped
-    3 x 3 systems are solved by elimination (`_solve_in_place`) and the products written out, so the results
-    equal the numpy loop's to rounding, not bit for bit. Returns x (k, 3) and the image residuals at the start
-    and at x (k,)."""
+    time (`_lm_box`): corner pixels base (k, 3) + KR (k, 3, 3) x + corner_pix (k, 3, 8), image sizes (k, 2),
+    target boxes (k, 4) and their areas (k,), prior weights w2 (k, 3), the iteration budget and the box edges.
+    Returns x (k, 3) and the image residuals at the start and at x (k,)."""
     k = base.shape[0]
     x_out, r0, r_out = np.zeros((k, 3)), np.empty(k), np.empty(k)
-    scratch = (np.empty((3, 8)), np.empty(4), np.empty((4, 3)), np.empty(4), np.empty((2, 8)), np.empty(8))
-    x, x_new, J, J_new = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    A, Z = np.empty((3, 3)), np.empty((3, 1))
+    work = (np.empty((3, 8)), np.empty((2, 8)), np.empty(8), np.empty(4), np.empty((4, 3)), np.empty((3, 3)),
+            np.empty((3, 1)))
+    clip = _clip_scratch(8, len(edges))
     for n in range(k):
-        x[:] = 0.0
-        r = _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, J, scratch)
-        r0[n], cost, lam = r, r * r, 1e-3
-        for _ in range(iterations):
-            for i in range(3):
-                for j in range(3):
-                    A[i, j] = J[i] * J[j]
-                A[i, i] += w2[n, i] + lam * (J[i] * J[i] + w2[n, i])     # A + lam diag(A), A = J'J + W
-                Z[i, 0] = J[i] * r + x[i] * w2[n, i]
-            _solve_in_place(A, Z)
-            step = 0.0
-            for i in range(3):
-                x_new[i] = x[i] - Z[i, 0]
-                step = _nan_max(step, abs(Z[i, 0]))
-            r_new = _lm_linearise(n, x_new, base, KR, corner_pix, size, targets, target_area, edges, J_new,
-                                  scratch)
-            cost_new = r_new * r_new + (x_new[0] * x_new[0] * w2[n, 0] + x_new[1] * x_new[1] * w2[n, 1]
-                                        + x_new[2] * x_new[2] * w2[n, 2])
-            if cost_new < cost:
-                x[:] = x_new
-                J[:] = J_new
-                r, cost, lam = r_new, cost_new, lam / 3.0
+        x, r0[n], r_out[n] = _lm_box(n, base, KR, corner_pix, size, targets, target_area, w2, iterations, edges,
+                                     work, clip)
+        x_out[n, 0], x_out[n, 1], x_out[n, 2] = x
+    return x_out, r0, r_out
+
+
+@njit(cache=True, inline="always")
+def _lm_box(n, base, KR, corner_pix, size, targets, target_area, w2, iterations, edges, work, clip):
+    """Box n of `gaam_lm_kernel`: evaluation 0 linearises at x = 0, each further one at a damped step from the
+    best state (the damped 3 x 3 system solved by elimination, `_solve_in_place`); a box stops on a step below
+    1e-4 or a damping above 1e6. The linearisation is `_clipped_bounds_row` and `_iou_gradient` written out on
+    scratch arrays, the products written out: the results equal the numpy loop's to rounding, not bit for bit.
+    Inlined (see the module docstring). Returns (x, residual at 0, residual at x)."""
+    pix, uv, depth, cut, dbox, A, Z = work
+    b = (targets[n, 0], targets[n, 1], targets[n, 2], targets[n, 3])
+    x = x_try = J = (0.0, 0.0, 0.0)
+    r = r_start = cost = step = 0.0
+    lam = 1e-3
+    for it in range(iterations + 1):
+        for i in range(3):                                   # the corner pixels at x_try
+            q = base[n, i] + (KR[n, i, 0] * x_try[0] + KR[n, i, 1] * x_try[1] + KR[n, i, 2] * x_try[2])
+            for p in range(8):
+                pix[i, p] = q + corner_pix[n, i, p]
+        front = True
+        for p in range(8):
+            depth[p] = pix[2, p]
+            front &= depth[p] > 0
+            uv[0, p] = pix[0, p] / depth[p]
+            uv[1, p] = pix[1, p] / depth[p]
+        u_min, u_max = _arg_bounds(uv, 0)
+        v_min, v_max = _arg_bounds(uv, 1)
+        box = (uv[0, u_min], uv[1, v_min], uv[0, u_max], uv[1, v_max])
+        corner = (u_min, v_min, u_max, v_max)
+        for e in range(4):
+            c, at = _COORD[e], corner[e]
+            for k in range(3):
+                dbox[e, k] = (KR[n, c, k] - box[e] * KR[n, 2, k]) / depth[at]
+        inside = front & (box[0] >= 0) & (box[2] <= size[n, 0]) & (box[1] >= 0) & (box[3] <= size[n, 1])
+        overlaps = (box[0] <= size[n, 0]) & (box[2] >= 0) & (box[1] <= size[n, 1]) & (box[3] >= 0)
+        valid = inside
+        if front and not inside and overlaps:
+            valid = _cut_bounds(uv, depth, KR[n], size[n], edges, cut, dbox, clip)
+            box = (cut[0], cut[1], cut[2], cut[3])
+        r_try, g = _iou_gradient(box, b, target_area[n], valid)
+        J_try = (-(g[0] * dbox[0, 0] + g[1] * dbox[1, 0] + g[2] * dbox[2, 0] + g[3] * dbox[3, 0]),
+                 -(g[0] * dbox[0, 1] + g[1] * dbox[1, 1] + g[2] * dbox[2, 1] + g[3] * dbox[3, 1]),
+                 -(g[0] * dbox[0, 2] + g[1] * dbox[1, 2] + g[2] * dbox[2, 2] + g[3] * dbox[3, 2]))
+        if it == 0:
+            x, J, r, r_start, cost = x_try, J_try, r_try, r_try, r_try * r_try
+        else:
+            cost_try = r_try * r_try + (x_try[0] * x_try[0] * w2[n, 0] + x_try[1] * x_try[1] * w2[n, 1]
+                                        + x_try[2] * x_try[2] * w2[n, 2])
+            if cost_try < cost:
+                x, J, r, cost, lam = x_try, J_try, r_try, cost_try, lam / 3.0
             else:
                 lam *= 4.0
             if not (step >= 1e-4 and lam <= 1e6):
                 break
-        x_out[n] = x
-        r_out[n] = r
-    return x_out, r0, r_out
-
-
-@njit(cache=True)
-def _lm_linearise(n, x, base, KR, corner_pix, size, targets, target_area, edges, J, scratch) -> float:
-    """Box n's image residual at centre offset x (3,), its Jacobian written to J (3,) (`gaam._Problem.linearise`,
-    exact bounds)."""
-    pix, box, dbox, grad, uv, depth = scratch
-    for i in range(3):
-        q = base[n, i] + (KR[n, i, 0] * x[0] + KR[n, i, 1] * x[1] + KR[n, i, 2] * x[2])
-        for p in range(8):
-            pix[i, p] = q + corner_pix[n, i, p]
-    valid = _clipped_bounds_row(pix, KR[n], size[n], True, edges, box, dbox, uv, depth)
-    grad[:] = 0.0
-    r = _iou_gradient_row(box, targets[n], target_area[n], valid, grad)
-    for j in range(3):
-        J[j] = -(grad[0] * dbox[0, j] + grad[1] * dbox[1, j] + grad[2] * dbox[2, j] + grad[3] * dbox[3, j])
-    return r
+        if it == iterations:
+            break
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = J[i] * J[j]
+            A[i, i] += w2[n, i] + lam * (J[i] * J[i] + w2[n, i])     # A + lam diag(A), A = J'J + W
+            Z[i, 0] = J[i] * r + x[i] * w2[n, i]
+        _solve_in_place(A, Z)
+        x_try = (x[0] - Z[0, 0], x[1] - Z[1, 0], x[2] - Z[2, 0])
+        step = _nan_max(_nan_max(_nan_max(0.0, abs(Z[0, 0])), abs(Z[1, 0])), abs(Z[2, 0]))
+    return x, r_start, r
 
 
 @njit(cache=True)
@@ -395,7 +456,7 @@ def _warm_motion() -> None:
     output_kernel(X, label, model, np.zeros(1))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _box_iou(a, i, area_a, b, j):
     """IoU of image boxes a[i] (area `area_a`) and b[j]; 0 for a zero-area union (as geometry.iou_2d)."""
     iw = _nan_max(_nan_min(a[i, 2], b[j, 2]) - _nan_max(a[i, 0], b[j, 0]), 0.0)
@@ -709,34 +770,56 @@ def project_kernel(b, cos, sin, K, T, size, edges):
     camera) or C, the cosines and sines of their yaws (G, N), K (C, 3, 3), world -> camera T (C, 4, 4), image
     sizes (C, 2) and the box edges. Per camera, box pairs that certainly miss the image (`_may_meet`) are skipped;
     the others have their corners (as geometry.corners) moved into the camera frame and, when all are in front,
-    projected and clipped (`_clip_row`). Products are written out: equal to the numpy expressions to rounding.
+    projected; boxes inside the image keep their corners' bounds, those crossing its border are clipped
+    (`_border_bounds`). Products are written out: equal to the numpy expressions to rounding. The per-pair path
+    passes only scalars and tuples to helpers (an array argument costs a reference count update).
     Returns boxes (C, N, 4) (-1 where invalid) and valid (C, N)."""
     C, N = K.shape[0], b.shape[1]
     out = np.full((C, N, 4), -1.0)
     valid = np.zeros((C, N), dtype=np.bool_)
-    scratch = _clip_scratch(8, len(edges))
+    values, keep, t, d = _clip_scratch(8, len(edges))
     planes, normals, offsets = np.zeros((3, 3)), np.empty((3, 3)), np.empty(3)
-    pc, uv = np.empty((3, 8)), np.empty((2, 8))
+    uv = np.empty((2, 8))
     for c in range(C):
         _cull_planes(K[c], T[c], size[c, 0], planes, normals, offsets)
+        cull = _plane_rows(normals, offsets)
+        g = c if b.shape[0] > 1 else 0
+        w, h = size[c, 0], size[c, 1]
         for n in range(N):
-            g = c if b.shape[0] > 1 else 0
-            if not _may_meet(normals, offsets, b[g, n], cos[g, n], sin[g, n]):
+            box = (b[g, n, 0], b[g, n, 1], b[g, n, 2], b[g, n, 3], b[g, n, 4], b[g, n, 5])
+            co, si = cos[g, n], sin[g, n]
+            if not _may_meet(cull, box, co, si):
                 continue
             front = True
+            u0, v0, u1, v1 = np.inf, np.inf, -np.inf, -np.inf
             for p in range(8):
-                wx, wy, wz = _world_corner(b[g, n], cos[g, n], sin[g, n], p)
-                for i in range(3):
-                    pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
-                front &= pc[2, p] > 0
+                wx, wy, wz = _world_corner(box, co, si, p)
+                x = T[c, 0, 0] * wx + T[c, 0, 1] * wy + T[c, 0, 2] * wz + T[c, 0, 3]
+                y = T[c, 1, 0] * wx + T[c, 1, 1] * wy + T[c, 1, 2] * wz + T[c, 1, 3]
+                z = T[c, 2, 0] * wx + T[c, 2, 1] * wy + T[c, 2, 2] * wz + T[c, 2, 3]
+                front &= z > 0
+                depth = K[c, 2, 0] * x + K[c, 2, 1] * y + K[c, 2, 2] * z
+                uv[0, p] = (K[c, 0, 0] * x + K[c, 0, 1] * y + K[c, 0, 2] * z) / depth
+                uv[1, p] = (K[c, 1, 0] * x + K[c, 1, 1] * y + K[c, 1, 2] * z) / depth
+                u0, u1 = _nan_min(u0, uv[0, p]), _nan_max(u1, uv[0, p])
+                v0, v1 = _nan_min(v0, uv[1, p]), _nan_max(v1, uv[1, p])
             if not front:
                 continue
-            for p in range(8):
-                depth = K[c, 2, 0] * pc[0, p] + K[c, 2, 1] * pc[1, p] + K[c, 2, 2] * pc[2, p]
-                for i in range(2):
-                    uv[i, p] = (K[c, i, 0] * pc[0, p] + K[c, i, 1] * pc[1, p] + K[c, i, 2] * pc[2, p]) / depth
-            valid[c, n] = _clip_row(uv, size[c], edges, out[c, n], scratch)
+            meets, inside = _meets_inside(u0, v0, u1, v1, w, h)
+            if meets and not inside:
+                meets, u0, v0, u1, v1 = _border_bounds(uv, size[c], edges, values, keep, t, d)
+            if meets:
+                out[c, n, 0], out[c, n, 1], out[c, n, 2], out[c, n, 3] = u0, v0, u1, v1
+                valid[c, n] = True
     return out, valid
+
+
+@njit(cache=True)
+def _plane_rows(normals, offsets):
+    """The cull's planes as a tuple of rows (nx, ny, nz, offset)."""
+    return ((normals[0, 0], normals[0, 1], normals[0, 2], offsets[0]),
+            (normals[1, 0], normals[1, 1], normals[1, 2], offsets[1]),
+            (normals[2, 0], normals[2, 1], normals[2, 2], offsets[2]))
 
 
 @njit(cache=True)
@@ -767,15 +850,15 @@ def _cull_planes(K, T, width, planes, normals, offsets) -> None:
 
 
 @njit(cache=True)
-def _may_meet(normals, offsets, b, co, si) -> bool:
-    """False only where box b (7,) certainly misses the image: a corner certainly behind the camera, or every
-    corner certainly past one side. A box's extent along normal k is half |n . l-axis| l + |n . w-axis| w +
-    |n_z| h; the test is centre -/+ extent against a margin of 1e-9 (|centre| + extent) + 1e-9, so that the exact
-    test decides every borderline box."""
+def _may_meet(cull, box, co, si) -> bool:
+    """False only where box (x, y, z, w, l, h) certainly misses the image: a corner certainly behind the camera,
+    or every corner certainly past one side (`cull`: the rows of `_plane_rows`). A box's extent along normal k is
+    half |n . l-axis| l + |n . w-axis| w + |n_z| h; the test is centre -/+ extent against a margin of
+    1e-9 (|centre| + extent) + 1e-9, so that the exact test decides every borderline box."""
     for k in range(3):
-        nx, ny, nz = normals[k, 0], normals[k, 1], normals[k, 2]
-        extent = 0.5 * (abs(nx * co + ny * si) * b[4] + abs(ny * co - nx * si) * b[3] + abs(nz) * b[5])
-        ctr = nx * b[0] + ny * b[1] + nz * b[2] + offsets[k]
+        nx, ny, nz, offset = cull[k]
+        extent = 0.5 * (abs(nx * co + ny * si) * box[4] + abs(ny * co - nx * si) * box[3] + abs(nz) * box[5])
+        ctr = nx * box[0] + ny * box[1] + nz * box[2] + offset
         margin = 1e-9 * (abs(ctr) + extent) + 1e-9
         if (ctr - extent < -margin) if k == 0 else (ctr + extent < -margin):
             return False
@@ -875,7 +958,7 @@ def _matmul_t(a, b, out) -> None:
             out[i, j] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_in_place(S, Z) -> None:
     """Z = S^-1 Z by Gaussian elimination with partial pivoting (S is overwritten)."""
     n, m = S.shape[0], Z.shape[1]
@@ -1201,12 +1284,16 @@ def covered_kernel(b, cos, sin, K, T, size, edges):
     pc, uv, box = np.empty((3, 8)), np.empty((2, 8)), np.empty(4)
     for c in range(C):
         _cull_planes(K[c], T[c], size[c, 0], planes, normals, offsets)
+        cull = _plane_rows(normals, offsets)
         for n in range(N):
-            if out[n] or not _may_meet(normals, offsets, b[n], cos[n], sin[n]):
+            if out[n]:
+                continue
+            box6 = (b[n, 0], b[n, 1], b[n, 2], b[n, 3], b[n, 4], b[n, 5])
+            if not _may_meet(cull, box6, cos[n], sin[n]):
                 continue
             front = True
             for p in range(8):
-                wx, wy, wz = _world_corner(b[n], cos[n], sin[n], p)
+                wx, wy, wz = _world_corner(box6, cos[n], sin[n], p)
                 for i in range(3):
                     pc[i, p] = T[c, i, 0] * wx + T[c, i, 1] * wy + T[c, i, 2] * wz + T[c, i, 3]
                 front &= pc[2, p] > 0

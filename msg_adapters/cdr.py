@@ -140,6 +140,11 @@ class Writer:
         self._parts.append(data)
         self._pos += len(data)
 
+    def raw(self, data: bytes) -> None:
+        """Bytes already serialised, appended as they are (no alignment)."""
+        self._parts.append(data)
+        self._pos += len(data)
+
     def header(self, sec: int, nanosec: int, frame_id: str) -> None:
         """A std_msgs/Header."""
         self.pack("iI", 4, sec, nanosec)

@@ -9,7 +9,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .backend import MsgTypes, from_time, make_header, time_parts
-from .cdr import CDR_LE, Header, Reader
+from .cdr import Header, Reader, Writer
 from .errors import DecodeError
 
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
@@ -82,13 +82,15 @@ def table_message(types: MsgTypes, columns: Sequence[Column], n: int, rows: byte
 def table_cdr(columns: Sequence[Column], n: int, rows: bytes, stamp: float, frame_id: str) -> bytes:
     """The CDR serialisation (little endian, zero padding) of table_message's PointCloud2, without building
     it: what rclpy's Publisher.publish takes as a serialised message."""
-    _, step, fields_cdr = _encoding(tuple(columns))
-    sec, nanosec = time_parts(stamp)
-    frame = str(frame_id).encode()
-    head = CDR_LE + struct.pack("<iII", sec, nanosec, len(frame) + 1) + frame + b"\0"
-    head += b"\0" * (-(len(head) - len(CDR_LE)) % 4)
-    return b"".join((head, struct.pack("<II", 1, n), fields_cdr, struct.pack("<III", step, step * n, len(rows)),
-                     rows, b"\1"))
+    _, step, fields_block = _encoding(tuple(columns))
+    out = Writer()
+    out.header(*time_parts(stamp), str(frame_id))
+    out.pack("II", 4, 1, n)                     # height, width
+    out.raw(fields_block)                       # 4-aligned, and a multiple of 4 long
+    out.pack("III", 4, step, step * n, len(rows))
+    out.raw(rows)
+    out.pack("?", 1, True)                      # is_dense
+    return out.getvalue()
 
 
 def table_rows(columns: Sequence[Column], values: Mapping[str, np.ndarray]) -> tuple[int, bytes]:

@@ -52,3 +52,34 @@ def test_plot_of_amota_against_extrinsic_error(tmp_path):
         (tmp_path / f"{name}.json").write_text(json.dumps(rows))
     plot_extrinsic_curves([("before", tmp_path / "a.json"), ("after", tmp_path / "b.json")], tmp_path / "p.png")
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+class _Eval:
+    def __init__(self, amota, per_class):
+        self.overall = {"amota": amota}
+        self.per_class = {k: {"amota": v} for k, v in per_class.items()}
+
+
+def test_a_miscalibrated_row_over_several_fault_seeds_is_their_mean():
+    from fusion_poly_ros.bags.robustness import _row
+    c = {c.name: c for c in conditions()}
+    row = _row(c["extrinsic_3deg"], [(0, _Eval(0.80, {"car": 0.9, "bus": math.nan})),
+                                     (1, _Eval(0.70, {"car": 0.7, "bus": 0.5}))])
+    assert row.amota == pytest.approx(0.75) and row.seed_amota == {0: 0.80, 1: 0.70}
+    assert row.per_class["car"] == pytest.approx(0.8) and row.per_class["bus"] == pytest.approx(0.5)
+    assert math.isnan(row.per_class["truck"])                               # absent from every run
+    assert _row(c["nominal"], [(0, _Eval(0.9, {}))]).seed_amota == {}       # no draw, no seeds
+
+
+def test_several_fault_seeds_add_a_loss_column_and_a_directory_per_seed(tmp_path):
+    from fusion_poly_ros.bags.robustness import _run_dir
+    rows = _rows(0.8, 0.6)
+    three = conditions()[4]
+    rows.append(RobustnessRow(three, 0.76, rows[0].per_class, {0: 0.78, 3: 0.74}))
+    lines = markdown_table(rows).splitlines()
+    assert lines[0].endswith("| loss per fault seed |")
+    assert lines[2].endswith("| – |") and lines[4].endswith("| 0: +2.5 %, 3: +7.5 % |")
+    assert "loss per fault seed" not in markdown_table(rows[:2])
+    assert _run_dir(tmp_path, three, 3, (0, 3)) == tmp_path / "extrinsic_3deg" / "seed3"
+    assert _run_dir(tmp_path, three, 0, (0,)) == tmp_path / "extrinsic_3deg"
+    assert _run_dir(tmp_path, rows[0].condition, 0, (0, 3)) == tmp_path / "nominal"

@@ -3,9 +3,11 @@ each evaluated with the devkit, as a markdown table of per-class AMOTA and the l
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
+
+import numpy as np
 
 from fusion_poly_ros.core.config import TrackerConfig
 from fusion_poly_ros.core.types import CLASSES
@@ -41,8 +43,9 @@ def conditions(dead_camera: str = "CAM_FRONT") -> tuple[Condition, ...]:
 @dataclass(frozen=True)
 class RobustnessRow:
     condition: Condition
-    amota: float
-    per_class: dict[str, float]      # class -> AMOTA (NaN: class absent)
+    amota: float                     # the mean over the fault seeds of a miscalibrated row
+    per_class: dict[str, float]      # class -> AMOTA, the same mean (NaN: class absent)
+    seed_amota: dict[int, float] = field(default_factory=dict)   # fault seed -> AMOTA (miscalibrated rows)
 
 
 def camera_share(dataroot: str | Path, version: str, split: str, camera: str) -> float:
@@ -69,30 +72,54 @@ def _eval_job(args: tuple) -> EvalResult:
 
 
 def run_robustness(dataroot: str | Path, version: str, split: str, bags: Sequence[str | Path], out_dir: str | Path,
-                   config: TrackerConfig, jobs: int = 1, seed: int = 0, rows: Sequence[Condition] | None = None,
-                   progress: bool = True) -> list[RobustnessRow]:
-    """Replay the bags once per condition, evaluate each, write robustness.md and robustness.json."""
+                   config: TrackerConfig, jobs: int = 1, seeds: Sequence[int] = (0,),
+                   rows: Sequence[Condition] | None = None, progress: bool = True) -> list[RobustnessRow]:
+    """Replay the bags once per condition (a miscalibrated one once per fault seed), evaluate each, write
+    robustness.md and robustness.json. With several seeds a miscalibrated row is the mean over them, and each
+    seed's submission is in <row>/seed<S>/."""
     paths = find_bags(bags)
     rows = conditions() if rows is None else tuple(rows)
+    seeds = tuple(dict.fromkeys(int(x) for x in seeds)) or (0,)
     out = Path(out_dir)
-    args = [(str(b), config, ReplaySettings(faults=c.faults, fault_seed=seed)) for c in rows for b in paths]
+    runs = [(i, s, _run_dir(out, c, s, seeds)) for i, c in enumerate(rows)
+            for s in (seeds if c.faults.miscalibrated else seeds[:1])]      # (row, fault seed, directory)
+    args = [(str(b), config, ReplaySettings(faults=rows[i].faults, fault_seed=s)) for i, s, _ in runs for b in paths]
     replays = run_jobs(replay_job, args, jobs, progress, "robustness replay")
     eval_args = []
-    for i, c in enumerate(rows):
+    for i, (_, _, d) in enumerate(runs):
         chunk = replays[i * len(paths):(i + 1) * len(paths)]
-        write_submission(out / c.name / "results.json", ReplayResult(chunk, submission_results(chunk)).results)
-        eval_args.append((out / c.name / "results.json", dataroot, version, split, out / c.name / "eval"))
+        write_submission(d / "results.json", ReplayResult(chunk, submission_results(chunk)).results)
+        eval_args.append((d / "results.json", dataroot, version, split, d / "eval"))
     evals = run_jobs(_eval_job, eval_args, jobs, progress, "robustness eval", "eval")
     dead = [c for c in rows if c.faults.drop_cameras]
     share = {c.name: camera_share(dataroot, version, split, c.faults.drop_cameras[0]) for c in dead}
-    table = [RobustnessRow(c, ev.overall["amota"], {k: ev.per_class.get(k, {}).get("amota", float("nan"))
-                                                    for k in CLASSES}) for c, ev in zip(rows, evals)]
+    table = [_row(c, [(s, ev) for (i, s, _), ev in zip(runs, evals) if i == k]) for k, c in enumerate(rows)]
     (out / "robustness.md").write_text(markdown_table(table) + "\n" + _share_note(table, share))
     (out / "robustness.json").write_text(json.dumps(
         [{"name": r.condition.name, "label": r.condition.label, "amota": r.amota, "per_class": r.per_class,
-          "faults": vars(r.condition.faults), "camera_share": share.get(r.condition.name)} for r in table],
-        indent=2))
+          "faults": vars(r.condition.faults), "camera_share": share.get(r.condition.name),
+          "seed_amota": r.seed_amota or None} for r in table], indent=2))
     return table
+
+
+def _run_dir(out: Path, c: Condition, seed: int, seeds: tuple[int, ...]) -> Path:
+    """Where a run's submission and evaluation go: <row>/, or <row>/seed<S>/ for several fault seeds."""
+    return out / c.name / f"seed{seed}" if c.faults.miscalibrated and len(seeds) > 1 else out / c.name
+
+
+def _row(c: Condition, evals: Sequence[tuple[int, EvalResult]]) -> RobustnessRow:
+    """The row of a condition from its evaluations, one per fault seed: AMOTA and per-class AMOTA averaged."""
+    per_seed = [{k: ev.per_class.get(k, {}).get("amota", float("nan")) for k in CLASSES} for _, ev in evals]
+    per_class = {k: _mean([p[k] for p in per_seed]) for k in CLASSES}
+    seed_amota = {s: ev.overall["amota"] for s, ev in evals} if c.faults.miscalibrated else {}
+    return RobustnessRow(c, _mean([ev.overall["amota"] for _, ev in evals]), per_class, seed_amota)
+
+
+def _mean(values: Sequence[float]) -> float:
+    """Mean of the finite values (NaN if none: a class absent from every run)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else float("nan")
 
 
 def _share_note(rows: Sequence[RobustnessRow], share: dict[str, float]) -> str:
@@ -111,14 +138,19 @@ def _share_note(rows: Sequence[RobustnessRow], share: dict[str, float]) -> str:
 
 
 def markdown_table(rows: Sequence[RobustnessRow]) -> str:
-    """AMOTA, loss in % against the first row, and per-class AMOTA (all x 100 except the loss)."""
-    head = ["input", "AMOTA", "loss"] + list(CLASSES)
+    """AMOTA, loss in % against the first row, and per-class AMOTA (all x 100 except the loss). With several
+    fault seeds a last column gives the loss of each seed's run."""
+    several = any(len(r.seed_amota) > 1 for r in rows)
+    head = ["input", "AMOTA", "loss"] + list(CLASSES) + (["loss per fault seed"] if several else [])
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     ref = rows[0].amota if rows else 0.0
     for r in rows:
         loss = "" if r is rows[0] else f"{100 * (ref - r.amota) / ref:+.1f} %" if ref else "–"
         cells = [r.condition.label, f"{100 * r.amota:.1f}", loss or "–"]
         cells += ["–" if v != v else f"{100 * v:.1f}" for v in (r.per_class[k] for k in CLASSES)]
+        if several:
+            cells.append(", ".join(f"{s}: {100 * (ref - a) / ref:+.1f} %" for s, a in r.seed_amota.items())
+                         if r.seed_amota and ref and r is not rows[0] else "–")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -20,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", default="", metavar="NAME,...",
                         help="run only these rows (nominal, no_2d, dead_camera, extrinsic_1deg, extrinsic_3deg, "
                              "extrinsic_0.1rad); the loss is against the first one")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the extrinsic errors (per bag and camera)")
+    parser.add_argument("--seed", type=int, nargs="+", default=[0], metavar="SEED",
+                        help="seed(s) of the extrinsic errors (per bag and camera); with several, each extrinsic "
+                             "row is replayed once per seed and reported as their mean")
     parser.add_argument("--jobs", type=int, default=1, help="parallel processes for replays and evaluations")
     parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("LABEL", "JSON"),
                         help="another run's robustness.json to draw beside this one in robustness.png (repeatable)")
@@ -45,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--only: unknown row {', '.join(unknown)}")
         rows = tuple(c for n in names for c in rows if c.name == n)
     table = run_robustness(args.dataroot, args.version, args.split, args.bags, args.out,
-                           tracker_config(args.config), jobs=args.jobs, seed=args.seed, rows=rows)
+                           tracker_config(args.config), jobs=args.jobs, seeds=args.seed, rows=rows)
     print(markdown_table(table))
     print(f"robustness: wrote {Path(args.out) / 'robustness.md'}")
     if args.compare:

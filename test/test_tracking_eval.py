@@ -179,7 +179,7 @@ def _pairs(rows):
     a = np.array(rows, dtype=np.float64)
     i = lambda k: a[:, k].astype(np.int64)   # noqa: E731
     return Pairs(i(0), i(1), i(2), a[:, 3], i(4), np.full(len(a), 2), np.ones(len(a)), a[:, 3], i(0),
-                 np.full(len(a), 2))
+                 np.full(len(a), 2), a[:, 3])
 
 
 def _match(pairs, n_obj, n_hyp):
@@ -282,3 +282,19 @@ def test_a_new_id_in_every_frame_reaches_no_recall_threshold(oracle, tables):
     assert "car" in unreached      # a class with GT reaches no threshold: the devkit's "worst value" path
     assert summary_differences(devkit_summary, summary) == []
     assert details_differences(devkit_details, details) == []
+
+
+@pytest.mark.parametrize("n, m", [(1, 1), (1, 4), (4, 1), (3, 3)])
+def test_distances_round_as_sklearn_does_on_this_machine(n, m):
+    # the devkit's distances near zero are BLAS rounding, which differs between CPUs: probed, not assumed
+    from sklearn.metrics.pairwise import euclidean_distances
+
+    from fusion_poly_ros.tracking_eval.matching import _dot, _sklearn_distance, blas_roundings
+    shape = "dot" if n == m == 1 else "gemv" if 1 in (n, m) else "gemm"
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        x = rng.uniform(-1500.0, 1500.0, (n, 2))
+        y = x[rng.integers(0, n, m)] + rng.normal(0.0, 1e-4, (m, 2)) * (rng.random((m, 1)) < 0.5)
+        a, b = np.repeat(x, m, axis=0), np.tile(y, (n, 1))
+        mine = _sklearn_distance(a, b, _dot(a, b, blas_roundings()[shape])).reshape(n, m)
+        assert np.array_equal(mine, euclidean_distances(x, y))

@@ -13,6 +13,7 @@ assignments (vectorised over components), larger ones with scipy's Hungarian sol
 """
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 
@@ -33,8 +34,9 @@ class Pairs:
     """Every gated (GT, prediction) pair of the same scene, frame and class, sorted by frame index.
 
     The devkit's distances come from sklearn's expansion |a|^2 - 2 a.b + |b|^2 whose a.b is a BLAS product,
-    rounded differently for a matrix-matrix product (`dist`) and a matrix-vector one (`dist_gemv`: exactly one
-    GT box or one prediction in the frame). Near zero distance that rounding is the whole value.
+    rounded differently for a matrix-matrix product (`dist`), a matrix-vector one (`dist_gemv`: exactly one GT
+    box or one prediction in the frame) and a single product (`dist_dot`: one of each), and differently again on
+    another CPU (`blas_roundings`). Near zero distance that rounding is the whole value.
     """
 
     frame: np.ndarray
@@ -47,6 +49,7 @@ class Pairs:
     dist_gemv: np.ndarray = None
     group: np.ndarray = None  # (scene, frame, class) group of the pair
     n_gt: np.ndarray = None   # GT boxes in that group
+    dist_dot: np.ndarray = None
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -80,14 +83,14 @@ def gated_pairs(gt: Boxes, pred: Boxes, n_labels: int) -> Pairs:
     offset = np.arange(len(gi)) - np.repeat(np.cumsum(per_gt) - per_gt, per_gt)
     pj = p_sorted[lo[gi] + offset]
     a, b = gt.xy[gi], pred.xy[pj]
-    d = _sklearn_distance(a, b, _fma(a[:, 1], b[:, 1], a[:, 0] * b[:, 0]))
-    d_gemv = _sklearn_distance(a, b, _fma(a[:, 0], b[:, 0], a[:, 1] * b[:, 1]))
-    keep = np.flatnonzero(np.minimum(d, d_gemv) < DIST_TH_TP)
+    rounding = blas_roundings()
+    d, d_gemv, d_dot = (_sklearn_distance(a, b, _dot(a, b, rounding[shape])) for shape in ("gemm", "gemv", "dot"))
+    keep = np.flatnonzero(np.minimum(np.minimum(d, d_gemv), d_dot) < DIST_TH_TP)
     keep = keep[np.argsort(gt.frame[gi[keep]], kind="stable")]
     gi, pj = gi[keep], pj[keep]
     group, n_gt = np.unique(gk, return_inverse=True, return_counts=True)[1:]
     return Pairs(gt.frame[gi], gt.track[gi], pred.track[pj], d[keep], gt.order[gi], gt.label[gi], pred.score[pj],
-                 d_gemv[keep], group[gi], n_gt[group[gi]])
+                 d_gemv[keep], group[gi], n_gt[group[gi]], d_dot[keep])
 
 
 def predictions_per_lane(gt: Boxes, pred: Boxes, pred_lanes: np.ndarray, n_labels: int) -> np.ndarray:
@@ -109,6 +112,42 @@ def _sklearn_distance(a: np.ndarray, b: np.ndarray, dot: np.ndarray) -> np.ndarr
     d2 += a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]
     d2 += b[:, 0] * b[:, 0] + b[:, 1] * b[:, 1]
     return np.sqrt(np.maximum(d2, 0.0))
+
+
+ROUNDINGS = ("fma_last", "fma_first", "plain")
+
+
+def _dot(a: np.ndarray, b: np.ndarray, rounding: str) -> np.ndarray:
+    """Row-wise a.b of (N, 2) arrays as a BLAS kernel rounds it: `fma_last` fma(a1, b1, a0 b0), `fma_first`
+    fma(a0, b0, a1 b1), `plain` a0 b0 + a1 b1 (two roundings)."""
+    if rounding == "fma_last":
+        return _fma(a[:, 1], b[:, 1], a[:, 0] * b[:, 0])
+    if rounding == "fma_first":
+        return _fma(a[:, 0], b[:, 0], a[:, 1] * b[:, 1])
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+
+
+@functools.lru_cache(maxsize=None)
+def blas_roundings() -> dict[str, str]:
+    """How numpy's `X @ Y.T` (sklearn's product) rounds on this machine, per shape of (n, 2) @ (2, m): `dot`
+    (n = m = 1), `gemv` (exactly one of them 1), `gemm`. The BLAS library picks its kernel by CPU (FMA or not,
+    which product first), so it is probed once on near-equal points, where the roundings differ most."""
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-2000.0, 2000.0, (96, 2))
+    y = x + rng.normal(0.0, 1e-3, x.shape) * (rng.random((96, 1)) < 0.5)
+    shapes = {"dot": (1, 1), "gemv": (1, 3), "gemm": (3, 3)}
+    out = {}
+    for shape, (n, m) in shapes.items():
+        got, pairs = [], []
+        for i in range(0, 96 - 3, 3):
+            xa, yb = x[i:i + n], y[i:i + m]
+            got.append((xa @ yb.T).ravel())
+            pairs.append((np.repeat(xa, m, axis=0), np.tile(yb, (n, 1))))
+        got = np.concatenate(got)
+        a, b = (np.concatenate(p) for p in zip(*pairs))
+        exact = [r for r in ROUNDINGS if np.array_equal(_dot(a, b, r), got)]
+        out[shape] = exact[0] if exact else min(ROUNDINGS, key=lambda r: np.abs(_dot(a, b, r) - got).sum())
+    return out
 
 
 def _fma(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -156,8 +195,8 @@ def match_lanes(pairs: Pairs, lanes: np.ndarray, n_obj: int, n_hyp: int, n_pred:
         if len(p) == 0:
             continue
         lane = np.arange(len(p)) - np.repeat(np.cumsum(k) - k, k)
-        gemv = (pairs.n_gt[p] == 1) != (n_pred[pairs.group[p], lane] == 1)
-        dist = np.where(gemv, pairs.dist_gemv[p], pairs.dist[p])
+        one_gt, one_pred = pairs.n_gt[p] == 1, n_pred[pairs.group[p], lane] == 1
+        dist = np.select([one_gt & one_pred, one_gt | one_pred], [pairs.dist_dot[p], pairs.dist_gemv[p]], pairs.dist[p])
         gated = dist < DIST_TH_TP
         p, lane, dist = p[gated], lane[gated], dist[gated]
         ko, kh = lane * n_obj + pairs.obj[p], lane * n_hyp + pairs.hyp[p]

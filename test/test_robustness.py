@@ -83,3 +83,18 @@ def test_several_fault_seeds_add_a_loss_column_and_a_directory_per_seed(tmp_path
     assert _run_dir(tmp_path, three, 3, (0, 3)) == tmp_path / "extrinsic_3deg" / "seed3"
     assert _run_dir(tmp_path, three, 0, (0,)) == tmp_path / "extrinsic_3deg"
     assert _run_dir(tmp_path, rows[0].condition, 0, (0, 3)) == tmp_path / "nominal"
+
+
+def test_plot_draws_the_range_over_fault_seeds(tmp_path):
+    import json
+
+    from fusion_poly_ros.bags.robustness import plot_extrinsic_curves
+    rows = [{"name": r.condition.name, "amota": r.amota, "faults": vars(r.condition.faults),
+             "seed_amota": {"0": r.amota + 0.01, "1": r.amota - 0.01} if r.condition.faults.miscalibrated else None}
+            for r in _rows(0.8, 0.6, 0.78, 0.79, 0.75, 0.7)]
+    (tmp_path / "r.json").write_text(json.dumps(rows))
+    plot_extrinsic_curves([("seeds", tmp_path / "r.json")], tmp_path / "p.png")
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (tmp_path / "one.json").write_text(json.dumps([dict(r, seed_amota=None) for r in rows]))
+    plot_extrinsic_curves([("seeds", tmp_path / "one.json")], tmp_path / "one.png")
+    assert (tmp_path / "one.png").read_bytes() != (tmp_path / "p.png").read_bytes()     # the range bars

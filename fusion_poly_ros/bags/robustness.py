@@ -157,21 +157,27 @@ def markdown_table(rows: Sequence[RobustnessRow]) -> str:
 
 def plot_extrinsic_curves(runs: Sequence[tuple[str, str | Path]], out_png: str | Path) -> None:
     """AMOTA against the rotation error (std per axis, degrees) of each robustness.json given as (label, path):
-    the nominal row at 0 and the extrinsic rows."""
+    the nominal row at 0 and the extrinsic rows, with the range over the fault seeds of a run with several."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, path in runs:
-        rows = json.loads(Path(path).read_text())
-        pts = sorted((r["faults"]["rot_std"] / DEG, 100 * r["amota"]) for r in rows
-                     if r["name"] == "nominal" or r["name"].startswith("extrinsic"))
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
+        rows = sorted((r for r in json.loads(Path(path).read_text())
+                       if r["name"] == "nominal" or r["name"].startswith("extrinsic")),
+                      key=lambda r: r["faults"]["rot_std"])
+        x = [r["faults"]["rot_std"] / DEG for r in rows]
+        y = [100 * r["amota"] for r in rows]
+        spread = [[100 * v for v in (r.get("seed_amota") or {}).values()] or [100 * r["amota"]] for r in rows]
+        line, = ax.plot(x, y, marker="o", label=label)
+        if any(len(v) > 1 for v in spread):
+            ax.errorbar(x, y, yerr=[[m - min(v) for m, v in zip(y, spread)], [max(v) - m for m, v in zip(y, spread)]],
+                        fmt="none", ecolor=line.get_color(), capsize=3, alpha=0.7)
     ax.set_xlabel("extrinsic rotation error, std per camera axis (deg)")
-    ax.set_ylabel("AMOTA (%)")
+    ax.set_ylabel("AMOTA (%): mean and range over fault seeds")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize="small", loc="lower left")
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "row is replayed once per seed and reported as their mean")
     parser.add_argument("--jobs", type=int, default=1, help="parallel processes for replays and evaluations")
     parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("LABEL", "JSON"),
-                        help="another run's robustness.json to draw beside this one in robustness.png (repeatable)")
+                        help="another run's robustness.json to draw beside this one in robustness.png (repeatable; "
+                             "the plot is also drawn with several --seed)")
     parser.add_argument("--label", default="this run", help="this run's label in robustness.png")
 
 
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                            tracker_config(args.config), jobs=args.jobs, seeds=args.seed, rows=rows)
     print(markdown_table(table))
     print(f"robustness: wrote {Path(args.out) / 'robustness.md'}")
-    if args.compare:
+    if args.compare or (len(args.seed) > 1 and any(r.condition.faults.miscalibrated for r in table)):
         plot_extrinsic_curves([*map(tuple, args.compare), (args.label, Path(args.out) / "robustness.json")],
                               Path(args.out) / "robustness.png")
         print(f"robustness: wrote {Path(args.out) / 'robustness.png'}")

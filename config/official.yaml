@@ -57,7 +57,7 @@ camera_health:             # online extrinsic correction and exclusion per camer
   enabled: false
   window: 300              # newest (track projection, 2D box) pairs kept per camera
   min_pairs: 12            # pairs before a rotation correction is fitted
-  min_score: 0.5           # pairs only from tracks updated by LiDAR at the tick, with at least this score
+  min_score: 0.4           # pairs only from tracks updated by LiDAR at the tick, with at least this score
   match_iou: 0.3           # IoU of a pair at the coarse offset
   search_px: 450.0         # coarse offset search range per axis (0.1 rad is about 125 px)
   bin_px: 32.0             # coarse offset vote bin

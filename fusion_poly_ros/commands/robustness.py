@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                            tracker_config(args.config), jobs=args.jobs, seeds=args.seed, rows=rows)
     print(markdown_table(table))
     print(f"robustness: wrote {Path(args.out) / 'robustness.md'}")
-    if args.compare or (len(args.seed) > 1 and any(r.condition.faults.miscalibrated for r in table)):
+    if args.compare or any(len(r.seed_amota) > 1 for r in table):
         plot_extrinsic_curves([*map(tuple, args.compare), (args.label, Path(args.out) / "robustness.json")],
                               Path(args.out) / "robustness.png")
         print(f"robustness: wrote {Path(args.out) / 'robustness.png'}")

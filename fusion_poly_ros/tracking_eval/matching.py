@@ -84,8 +84,9 @@ def gated_pairs(gt: Boxes, pred: Boxes, n_labels: int) -> Pairs:
     pj = p_sorted[lo[gi] + offset]
     a, b = gt.xy[gi], pred.xy[pj]
     rounding = blas_roundings()
-    d, d_gemv, d_dot = (_sklearn_distance(a, b, _dot(a, b, rounding[shape])) for shape in ("gemm", "gemv", "dot"))
-    keep = np.flatnonzero(np.minimum(np.minimum(d, d_gemv), d_dot) < DIST_TH_TP)
+    by_rounding = {r: _sklearn_distance(a, b, _dot(a, b, r)) for r in set(rounding.values())}   # once each
+    d, d_gemv, d_dot = (by_rounding[rounding[shape]] for shape in ("gemm", "gemv", "dot"))
+    keep = np.flatnonzero(np.minimum.reduce(list(by_rounding.values())) < DIST_TH_TP)
     keep = keep[np.argsort(gt.frame[gi[keep]], kind="stable")]
     gi, pj = gi[keep], pj[keep]
     group, n_gt = np.unique(gk, return_inverse=True, return_counts=True)[1:]
